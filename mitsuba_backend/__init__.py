@@ -178,7 +178,9 @@ def _select_llvm() -> tuple[str, str]:
         tried.append(f"  {candidate}: {detail}")
     where = os.environ.get(ENV_LLVM_SEARCH_PATH) or ", ".join(DEFAULT_LLVM_DIRS)
     listing = "\n".join(tried) if tried else f"  no libLLVM*.so* found in {where}"
-    raise BackendError(f"No usable LLVM for Mitsuba's llvm_ad_rgb variant. Tried:\n{listing}\n{FIX}")
+    raise BackendError(
+        f"No usable LLVM for Mitsuba's llvm_ad_rgb variant. Tried:\n{listing}\n{FIX}"
+    )
 
 
 _selected: Backend | None = None
