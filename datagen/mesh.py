@@ -54,7 +54,7 @@ class MeshData:
         self.faces = np.ascontiguousarray(self.faces, dtype=np.int64)
         if self.uv is not None:
             self.uv = np.ascontiguousarray(self.uv, dtype=np.float32)
-        self.validate()
+        self.validate(require_uv=False)
         if self.normals is None:
             self.normals = vertex_normals(self.vertices, self.faces)
         self.normals = np.ascontiguousarray(self.normals, dtype=np.float32)
@@ -125,23 +125,24 @@ def load_mesh(path: str | Path) -> MeshData:
 
 
 def uv_sphere(radius: float = 0.1, rows: int = 32, cols: int = 64) -> MeshData:
-    """A closed UV sphere (equirectangular UVs with a seam at u = 0/1), +Y pole, facing +Z."""
-    theta = np.linspace(0.0, np.pi, rows + 1)  # from +Y
+    """A closed UV sphere facing +Z: u = 0.5 in front (+Z), the seam (u = 0 / 1) behind it at
+    -Z, u increasing towards +X when seen from the front (not mirrored), v = 1 at the +Y pole.
+    Direction of (u, v): theta = pi (1 - v) from +Y, phi = 2 pi u,
+    d = (-sin(theta) sin(phi), cos(theta), -sin(theta) cos(phi))."""
+    theta = np.linspace(0.0, np.pi, rows + 1)
     phi = np.linspace(0.0, 2.0 * np.pi, cols + 1)
     th, ph = np.meshgrid(theta, phi, indexing="ij")
-    x = np.sin(th) * np.sin(ph)
-    y = np.cos(th)
-    z = np.sin(th) * np.cos(ph)
-    vertices = radius * np.stack([x, y, z], -1).reshape(-1, 3)
+    unit = np.stack([-np.sin(th) * np.sin(ph), np.cos(th), -np.sin(th) * np.cos(ph)], -1)
+    vertices = radius * unit.reshape(-1, 3)
     uv = np.stack([ph / (2 * np.pi), 1.0 - th / np.pi], -1).reshape(-1, 2)
     idx = np.arange((rows + 1) * (cols + 1)).reshape(rows + 1, cols + 1)
     a, b = idx[:-1, :-1], idx[1:, :-1]
     c, d = idx[1:, 1:], idx[:-1, 1:]
-    # Counter-clockwise seen from outside (outward normals).
-    quads = np.concatenate([np.stack([a, b, c], -1), np.stack([a, c, d], -1)])
-    faces = quads.reshape(-1, 3)
+    faces = np.concatenate([np.stack([a, b, c], -1), np.stack([a, c, d], -1)]).reshape(-1, 3)
     tri = vertices[faces]
-    area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    faces = faces[area > 1e-12 * radius**2]  # drop the degenerate pole triangles
-    normals = vertices / radius
-    return MeshData(vertices, faces, uv, normals=normals, name="uv_sphere")
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    faces = faces[np.linalg.norm(cross, axis=1) > 1e-12 * radius**2]  # drop pole slivers
+    tri = vertices[faces]
+    outward = np.sum(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]) * tri.mean(1), 1) > 0
+    faces = np.where(outward[:, None], faces, faces[:, ::-1])  # counter-clockwise from outside
+    return MeshData(vertices, faces, uv, normals=unit.reshape(-1, 3), name="uv_sphere")

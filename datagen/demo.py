@@ -1,0 +1,134 @@
+"""``python -m datagen.demo``: a small UV-space render of a sample face under a shipped map.
+
+Writes, into ``--out``: ``texture.exr`` (linear radiance T), ``texture.png`` (T as a camera
+records it: auto-exposed, sRGB), ``diffuse_albedo.png``, ``specular_albedo.png``,
+``normals.png``, ``face_mask.png``, ``contact_sheet.png`` and ``config.json``. Inputs are all
+checked before anything is written, and every file is written atomically.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import tyro
+
+from datagen.mesh import MeshData, uv_sphere
+from datagen.tonemap import camera_encode
+from datagen.uv_raster import rasterize_uv
+from datagen.uv_render import BakeSettings, SkinMaps, render_uv
+from envmaps.image_io import atomic_path, linear_to_srgb, write_exr, write_png
+from envmaps.io import EnvmapError, list_envmaps, read_envmap
+
+__all__ = ["DemoConfig", "main"]
+
+DEFAULT_ENVMAPS = Path(__file__).resolve().parents[1] / "envmaps"
+
+
+@dataclass
+class DemoConfig:
+    out: Path = Path("out/demo")
+    """Output folder."""
+    envmap: Path | None = None
+    """An environment map file; default: the first map in envmaps/."""
+    res: int = 256
+    """UV size (square)."""
+    spp: int = 64
+    max_depth: int = 4
+    rotation_deg: float = 0.0
+    seed: int = 0
+
+
+def sample_subject(res: int, seed: int) -> tuple[MeshData, SkinMaps]:
+    """A sample face: a sphere with smooth, skin-like maps (until the face model lands)."""
+    rng = np.random.default_rng(seed)
+    mesh = uv_sphere(0.1, 64, 128)
+    yy, xx = np.mgrid[:res, :res] / res
+    base = np.array([0.62, 0.42, 0.33]) * (0.9 + 0.2 * rng.random(3))
+    blush = np.exp(-((xx - 0.5) ** 2 + (yy - 0.55) ** 2) / 0.01)[..., None]
+    ad = np.clip(base * (1 - 0.25 * blush) + np.array([0.2, 0.0, 0.0]) * blush, 0, 1)
+    maps = SkinMaps.constant(res, 0.5, specular=0.25)
+    maps.diffuse_albedo[:] = ad.astype(np.float32)
+    return mesh, maps
+
+
+def _contact_sheet(path: Path, panels: dict[str, np.ndarray]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(panels), figsize=(3 * len(panels), 3.3))
+    for ax, (title, image) in zip(axes, panels.items(), strict=True):
+        ax.imshow(np.clip(image, 0, 1), cmap="gray" if image.ndim == 2 else None, vmin=0, vmax=1)
+        ax.set_title(title, fontsize=9)
+        ax.axis("off")
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
+    plt.close(fig)
+
+
+def run(cfg: DemoConfig) -> dict:
+    if cfg.res < 1:
+        raise ValueError(f"--res must be a positive integer, got {cfg.res}")
+    env_path = cfg.envmap or list_envmaps(DEFAULT_ENVMAPS)[0]
+    envmap = read_envmap(env_path)
+    mesh, maps = sample_subject(cfg.res, cfg.seed)
+    raster = rasterize_uv(mesh, cfg.res)
+    t0 = time.perf_counter()
+    settings = BakeSettings(spp=cfg.spp, max_depth=cfg.max_depth, seed=cfg.seed)
+    texture = render_uv(
+        mesh, maps, envmap, rotation_deg=cfg.rotation_deg, settings=settings, raster=raster
+    )
+    seconds = time.perf_counter() - t0
+    shown, scale = camera_encode(texture, raster.face_mask)
+
+    out = cfg.out
+    write_exr(out / "texture.exr", texture)
+    write_png(out / "texture.png", shown)
+    write_png(out / "diffuse_albedo.png", linear_to_srgb(maps.diffuse_albedo))
+    write_png(out / "specular_albedo.png", maps.specular_albedo)
+    write_png(out / "normals.png", (maps.normals + 1) / 2)
+    write_png(out / "face_mask.png", raster.face_mask.astype(np.float32))
+    _contact_sheet(
+        out / "contact_sheet.png",
+        {
+            "T (auto-exposed)": shown,
+            "diffuse albedo": linear_to_srgb(maps.diffuse_albedo),
+            "specular albedo": maps.specular_albedo[..., 0],
+            "normals": (maps.normals + 1) / 2,
+        },
+    )
+    summary = {
+        "config": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()},
+        "envmap": str(env_path),
+        "bake_seconds": round(seconds, 3),
+        "exposure_scale": scale,
+        "face_texels": int(raster.face_mask.sum()),
+    }
+    with atomic_path(out / "config.json") as tmp:
+        tmp.write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    cfg = tyro.cli(DemoConfig, args=argv)
+    try:
+        summary = run(cfg)
+    except (EnvmapError, ValueError) as err:
+        print(f"datagen.demo: error: {err}", file=sys.stderr)
+        return 2
+    print(
+        f"datagen.demo: baked {summary['face_texels']} texels at {cfg.spp} spp in "
+        f"{summary['bake_seconds']} s under {summary['envmap']}; wrote {cfg.out}/"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
