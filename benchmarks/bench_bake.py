@@ -36,11 +36,10 @@ from mitsuba_backend import load_mitsuba
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def bench_subject(res: int) -> tuple[str, MeshData, SkinMaps]:
-    """The default face (model + generated maps) when available, else a textured sphere."""
-    try:
+def bench_subject(res: int, kind: str = "face") -> tuple[str, MeshData, SkinMaps]:
+    """The default face (model + generated maps), or a textured sphere."""
+    if kind == "face":
         from datagen.face_model import FaceModel
-
         from datagen.reflectance import FaceLayout, generate_reflectance
 
         model = FaceModel.default()
@@ -48,9 +47,8 @@ def bench_subject(res: int) -> tuple[str, MeshData, SkinMaps]:
         refl = generate_reflectance(FaceLayout.from_model(model, res), res, seed=0)
         maps = SkinMaps(refl.diffuse_albedo, refl.specular_albedo, refl.normals)
         return "default face", mesh, maps
-    except (ImportError, AttributeError, FileNotFoundError):
-        maps = SkinMaps.constant(res, (0.6, 0.45, 0.35), specular=0.3)
-        return "uv sphere (face model not available)", uv_sphere(0.1, 64, 128), maps
+    maps = SkinMaps.constant(res, (0.6, 0.45, 0.35), specular=0.3)
+    return "uv sphere", uv_sphere(0.1, 64, 128), maps
 
 
 def _time(fn, repeat: int) -> float:
@@ -83,18 +81,19 @@ def camera_for(mesh: MeshData, n_texels: int) -> Camera:
     return Camera.look_at(tuple(eye), tuple(centre), fov_x_deg=25.0, width=side, height=side)
 
 
-def peak_rss_mb(res: int, spp: int, depth: int, bake: bool) -> float:
+def peak_rss_mb(res: int, spp: int, depth: int, kind: str, bake: bool) -> float:
     code = (
         "import sys, resource; sys.path.insert(0, {root!r}); import numpy as np;"
         "from benchmarks.bench_bake import bench_subject, first_envmap;"
         "from datagen.uv_render import BakeSettings, render_uv;"
-        "_, mesh, maps = bench_subject({res});"
+        "_, mesh, maps = bench_subject({res}, {kind!r});"
         "env = first_envmap();"
         "{call}"
         "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)"
     ).format(
         root=str(ROOT),
         res=res,
+        kind=kind,
         call=(
             f"render_uv(mesh, maps, env, settings=BakeSettings(spp={spp}, max_depth={depth}));"
             if bake
@@ -115,11 +114,12 @@ def main() -> None:
     parser.add_argument("--spp", type=int, default=64)
     parser.add_argument("--depth", type=int, default=4)
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--subject", choices=["face", "sphere"], default="face")
     parser.add_argument("--json", type=Path, help="also write the figures here")
     args = parser.parse_args()
 
     mi = load_mitsuba()
-    name, mesh, maps = bench_subject(args.res)
+    name, mesh, maps = bench_subject(args.res, args.subject)
     env = first_envmap()
     raster = rasterize_uv(mesh, args.res)
     n_texels = int(raster.face_mask.sum())
@@ -137,8 +137,8 @@ def main() -> None:
 
     bake_rate = n_texels * args.spp / t_bake
     cam_rate = covered * args.spp / t_cam
-    rss_bake = peak_rss_mb(args.res, args.spp, args.depth, bake=True)
-    rss_base = peak_rss_mb(args.res, args.spp, args.depth, bake=False)
+    rss_bake = peak_rss_mb(args.res, args.spp, args.depth, args.subject, bake=True)
+    rss_base = peak_rss_mb(args.res, args.spp, args.depth, args.subject, bake=False)
     figures = {
         "subject": name,
         "variant": mi.variant(),

@@ -23,6 +23,7 @@ from datagen.uv_raster import rasterize_uv
 from datagen.uv_render import BakeSettings, SkinMaps, render_uv
 from envmaps.image_io import atomic_path, linear_to_srgb, write_exr, write_png
 from envmaps.io import EnvmapError, list_envmaps, read_envmap
+from envmaps.latlong import normalise_exposure
 
 __all__ = ["DemoConfig", "main"]
 
@@ -77,7 +78,7 @@ def run(cfg: DemoConfig) -> dict:
     if cfg.res < 1:
         raise ValueError(f"--res must be a positive integer, got {cfg.res}")
     env_path = cfg.envmap or list_envmaps(DEFAULT_ENVMAPS)[0]
-    envmap = read_envmap(env_path)
+    envmap = normalise_exposure(read_envmap(env_path))
     mesh, maps = sample_subject(cfg.res, cfg.seed)
     raster = rasterize_uv(mesh, cfg.res)
     t0 = time.perf_counter()

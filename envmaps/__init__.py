@@ -1,0 +1,64 @@
+"""HDR lat-long environment maps: I/O and validation, the lat-long convention, the shipped set.
+
+The bottom layer of the project (it imports only numpy, OpenEXR and, for the ``sunsky`` bake
+in :mod:`envmaps.sunsky`, :mod:`mitsuba_backend`). Maps are float32 (H, W = 2H, 3) linear-sRGB
+radiance, row 0 up, the centre column in front of the face (+Z); see :mod:`envmaps.latlong`.
+"""
+
+from pathlib import Path
+
+from envmaps.io import (
+    ENVMAP_SUFFIXES,
+    EnvmapError,
+    list_envmaps,
+    read_envmap,
+    read_hdr,
+    validate_envmap,
+    write_envmap,
+    write_hdr,
+)
+from envmaps.latlong import (
+    direction_from_angles,
+    direction_to_pixel,
+    direction_to_uv,
+    directions,
+    irradiance,
+    luminance,
+    mean_radiance,
+    normalise_exposure,
+    rotate_envmap,
+    sample_exposure,
+    sample_rotation,
+    solid_angles,
+    splat_disc,
+    to_mitsuba_rows,
+)
+
+DEFAULT_FOLDER = Path(__file__).resolve().parent
+"""The folder of the shipped maps (and where user HDRIs may be dropped)."""
+
+__all__ = [
+    "DEFAULT_FOLDER",
+    "ENVMAP_SUFFIXES",
+    "EnvmapError",
+    "direction_from_angles",
+    "direction_to_pixel",
+    "direction_to_uv",
+    "directions",
+    "irradiance",
+    "list_envmaps",
+    "luminance",
+    "mean_radiance",
+    "normalise_exposure",
+    "read_envmap",
+    "read_hdr",
+    "rotate_envmap",
+    "sample_exposure",
+    "sample_rotation",
+    "solid_angles",
+    "splat_disc",
+    "to_mitsuba_rows",
+    "validate_envmap",
+    "write_envmap",
+    "write_hdr",
+]
