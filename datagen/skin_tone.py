@@ -1,0 +1,217 @@
+"""Skin-tone augmentation: histogram matching of a diffuse albedo's base layer in CIELAB.
+
+FitMe (Lattas et al., CVPR 2023) widens the skin-tone diversity of a face dataset by
+histogram-matching albedos to targets of other tones; Relightify augments its albedos the same
+way before rendering. Here (:func:`match_skin_tone`):
+
+1. Convert linear sRGB to **CIELAB (D65)**. Why this space: it is close to perceptually
+   uniform, and it separates lightness L* from the chroma axes a* (red-green, where blood shows)
+   and b* (yellow-blue, where melanin shows). ITA, the skin-tone measure, is built from L* and
+   b*, so matching L*, a*, b* one channel at a time moves the tone along the axes ITA measures
+   without the hue shifts that per-channel matching in RGB gives (RGB channels are correlated).
+2. Split into a base layer (a Gaussian low-pass normalised to the skin mask, so that texels
+   outside the mask do not bleed in) and a detail layer (the original minus the base).
+3. Match the per-channel distribution (CDF) of the base inside the mask to the target's base.
+   The central ``1 - 2 tail`` of the quantiles is matched exactly; beyond it the mapping
+   continues with slope 1, so that features at the ends of the distribution (brows, moles, the
+   reddest lip texels) keep their contrast to the skin instead of being squashed into the
+   target's tails. ``tail=0`` is plain histogram matching.
+4. Add the detail back (pores and freckles survive), blend with a weight that ramps from 0 at
+   the mask edge to 1 at ``feather_px`` inside it, and convert back to linear sRGB (clipped to
+   [0, 1]). Texels outside the mask are returned bit-for-bit unchanged. As and N are not touched.
+
+The target is either another albedo map with its own mask (:class:`ToneReference`) or a
+biophysical skin tone (melanin, haemoglobin) from :mod:`datagen.skin_spectral`, which
+:func:`biophysical_reference` turns into a reference map with natural low-frequency variation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from scipy.ndimage import distance_transform_edt, gaussian_filter
+
+from datagen.reflectance import smooth_noise
+from datagen.skin_spectral import (
+    ITA_CLASSES,
+    SkinTone,
+    ita_degrees,
+    lab_to_linear_srgb,
+    linear_srgb_to_lab,
+    lut_rgb,
+    melanin_for_ita,
+)
+
+__all__ = [
+    "TARGET_ITA_RANGE",
+    "ToneMatch",
+    "ToneReference",
+    "biophysical_reference",
+    "match_skin_tone",
+    "sample_target_tone",
+]
+
+TARGET_ITA_RANGE = (-65.0, 72.0)
+"""The open-ended ITA classes (dark, very light) are sampled up to these limits (degrees)."""
+
+
+@dataclass(eq=False)
+class ToneReference:
+    """A target albedo: diffuse_albedo (H, W, 3) linear sRGB in [0, 1], face_mask (H, W) bool."""
+
+    diffuse_albedo: np.ndarray
+    face_mask: np.ndarray
+
+    def __post_init__(self) -> None:
+        self.diffuse_albedo = np.asarray(self.diffuse_albedo, np.float32)
+        self.face_mask = np.asarray(self.face_mask, bool)
+        _check_albedo(self.diffuse_albedo, self.face_mask, "target")
+
+
+class ToneMatch(NamedTuple):
+    """albedo: (H, W, 3) float32 linear sRGB; ITA (degrees) over the mask before and after."""
+
+    albedo: np.ndarray
+    ita_before: float
+    ita_after: float
+
+
+def _check_albedo(albedo: np.ndarray, mask: np.ndarray, what: str) -> None:
+    if albedo.ndim != 3 or albedo.shape[2] != 3:
+        raise ValueError(f"{what} diffuse albedo must be (H, W, 3), got {albedo.shape}")
+    if mask.shape != albedo.shape[:2]:
+        raise ValueError(f"{what} face_mask must be {albedo.shape[:2]}, got {mask.shape}")
+    if not mask.any():
+        raise ValueError(f"{what} face_mask selects no texels")
+    if not np.isfinite(albedo).all():
+        raise ValueError(f"{what} diffuse albedo contains NaN or infinity")
+
+
+def biophysical_reference(
+    tone: SkinTone | tuple[float, float], res: int = 64, variation: float = 0.1, seed: int = 0
+) -> ToneReference:
+    """A (res, res) reference albedo of this biophysical tone, all texels in the mask.
+
+    Melanin and haemoglobin vary log-normally over the map (std ``variation`` and twice that,
+    band-limited), as on a real face, so that the reference has a spread to match.
+    """
+    melanin, haemoglobin = (float(x) for x in tone)
+    rng = np.random.default_rng(seed)
+    mel = melanin * np.exp(variation * smooth_noise(rng, res, cells=4))
+    hb = haemoglobin * np.exp(2.0 * variation * smooth_noise(rng, res, cells=4))
+    return ToneReference(lut_rgb(mel, hb), np.ones((res, res), bool))
+
+
+def sample_target_tone(rng: np.random.Generator | int) -> SkinTone:
+    """A target tone covering all six ITA classes equally: class uniform, ITA uniform in it.
+
+    Haemoglobin is log-normal about 2 % (clipped to 0.6-6 %); melanin then follows from the
+    ITA through the LUT (:func:`datagen.skin_spectral.melanin_for_ita`).
+    """
+    rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(int(rng))
+    _, lo, hi = ITA_CLASSES[int(rng.integers(len(ITA_CLASSES)))]
+    ita = rng.uniform(max(lo, TARGET_ITA_RANGE[0]), min(hi, TARGET_ITA_RANGE[1]))
+    haemoglobin = float(np.clip(0.02 * np.exp(0.35 * rng.standard_normal()), 0.006, 0.06))
+    return SkinTone(float(melanin_for_ita(ita, haemoglobin)), haemoglobin)
+
+
+def _masked_lowpass(lab: np.ndarray, mask: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian low-pass of (H, W, C) using only the masked texels (normalised convolution)."""
+    m = mask.astype(np.float64)
+    weight = gaussian_filter(m, sigma, mode="nearest")
+    out = np.empty_like(lab)
+    for c in range(lab.shape[2]):
+        num = gaussian_filter(lab[..., c] * m, sigma, mode="nearest")
+        out[..., c] = num / np.maximum(weight, 1e-12)
+    return out
+
+
+def _quantiles(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sorted unique values and their mid-rank quantiles in (0, 1) (ties share one)."""
+    uniq, counts = np.unique(values, return_counts=True)
+    upper = np.cumsum(counts)
+    return uniq, (upper - 0.5 * counts) / len(values)
+
+
+def _match_channel(src: np.ndarray, ref: np.ndarray, tail: float) -> np.ndarray:
+    """Map src values so that their distribution is ref's (in the central quantiles)."""
+    uniq, q = _quantiles(src)
+    ref_sorted = np.sort(ref)
+    ref_q = (np.arange(len(ref)) + 0.5) / len(ref)
+    lo, hi = (tail, 1.0 - tail) if tail > 0 else (0.0, 1.0)
+    mapped = np.interp(np.clip(q, lo, hi), ref_q, ref_sorted)
+    if tail > 0:
+        # Slope-1 continuation beyond the matched band: keep the tails' offsets.
+        src_lo, src_hi = np.interp([lo, hi], q, uniq)
+        mapped = np.where(q < lo, mapped + (uniq - src_lo), mapped)
+        mapped = np.where(q > hi, mapped + (uniq - src_hi), mapped)
+    return mapped[np.searchsorted(uniq, src)]
+
+
+def _feather(mask: np.ndarray, feather_px: float) -> np.ndarray:
+    """0 outside, ramping (smoothstep) to 1 at feather_px inside; the image border is no edge."""
+    if feather_px <= 0:
+        return mask.astype(np.float64)
+    padded = np.pad(mask, 1, constant_values=True)
+    if padded.all():
+        return np.ones(mask.shape)
+    dist = distance_transform_edt(padded)[1:-1, 1:-1]
+    t = np.clip((dist - 0.5) / feather_px, 0.0, 1.0)
+    return np.where(mask, t * t * (3.0 - 2.0 * t), 0.0)
+
+
+def match_skin_tone(
+    diffuse_albedo: np.ndarray,
+    face_mask: np.ndarray,
+    target: ToneReference | SkinTone | tuple,
+    feather_px: float | None = None,
+    base_sigma_px: float | None = None,
+    tail: float = 0.05,
+) -> ToneMatch:
+    """Give this albedo the skin tone of ``target`` by CIELAB histogram matching (see module).
+
+    diffuse_albedo: (H, W, 3) linear sRGB in [0, 1]. face_mask: (H, W) bool, the region to
+    re-tone: all of the skin, features included (brows and lips keep their contrast through the
+    tail continuation; leaving them out of the mask keeps their old colour, which looks pasted
+    on). Skin outside the mask keeps its old tone, so include every skin texel of the layout.
+    target: a :class:`ToneReference`, an
+    ``(albedo, mask)`` pair, or a :class:`SkinTone` / ``(melanin, haemoglobin)`` pair.
+    feather_px: width of the blend ramp inside the mask edge (default max(1, W / 128) texels:
+    4 at 512; a wide ramp between very different tones pulls the median, so the ITA, towards
+    the source). base_sigma_px: the low-pass sigma separating base and detail (default
+    max(1.5, W / 128) texels; scaled to the target's size for the target). Returns (albedo,
+    ita_before, ita_after); texels outside face_mask are unchanged bit for bit.
+    """
+    albedo = np.asarray(diffuse_albedo, np.float32)
+    mask = np.asarray(face_mask, bool)
+    _check_albedo(albedo, mask, "source")
+    reference = _as_reference(target)
+    res = albedo.shape[1]
+    sigma = max(1.5, res / 128.0) if base_sigma_px is None else float(base_sigma_px)
+    lab = linear_srgb_to_lab(albedo)
+    base = _masked_lowpass(lab, mask, sigma)
+    ref_sigma = sigma * reference.diffuse_albedo.shape[1] / res
+    ref_lab = linear_srgb_to_lab(reference.diffuse_albedo)
+    ref_base = _masked_lowpass(ref_lab, reference.face_mask, ref_sigma)[reference.face_mask]
+    matched = base.copy()
+    for c in range(3):
+        matched[..., c][mask] = _match_channel(base[..., c][mask], ref_base[:, c], tail)
+    feather = max(1.0, res / 128.0) if feather_px is None else float(feather_px)
+    weight = _feather(mask, feather)[..., None]
+    out = lab_to_linear_srgb(lab + weight * (matched - base))
+    out = np.where(mask[..., None], np.clip(out, 0.0, 1.0).astype(np.float32), albedo)
+    return ToneMatch(out, ita_degrees(albedo, mask), ita_degrees(out, mask))
+
+
+def _as_reference(target: ToneReference | SkinTone | tuple) -> ToneReference:
+    if isinstance(target, ToneReference):
+        return target
+    if isinstance(target, tuple) and len(target) == 2:
+        if np.ndim(target[0]) == 0 and np.ndim(target[1]) == 0:
+            return biophysical_reference(SkinTone(float(target[0]), float(target[1])))
+        return ToneReference(target[0], target[1])
+    raise TypeError(
+        "target must be a ToneReference, an (albedo, mask) pair or a (melanin, haemoglobin) pair"
+    )

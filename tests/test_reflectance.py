@@ -1,0 +1,195 @@
+"""The procedural reflectance generator: determinism, ranges, normals, regions, tone coverage."""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+
+import numpy as np
+import pytest
+
+from datagen.face_layout import (
+    LANDMARK_MIRROR,
+    REGION_NAMES,
+    TEMPLATE_LANDMARKS_UV,
+    FaceLayout,
+    face_regions,
+)
+from datagen.reflectance import (
+    Reflectance,
+    generate_reflectance,
+    height_to_normals,
+    sample_params,
+    smooth_noise,
+)
+from datagen.skin_spectral import ITA_CLASSES, ita_class, linear_srgb_to_lab
+
+
+@pytest.fixture(scope="module")
+def layout32() -> FaceLayout:
+    return FaceLayout.synthetic(32)
+
+
+def _maps(r: Reflectance) -> list[np.ndarray]:
+    return [r.diffuse_albedo, r.specular_albedo, r.normals]
+
+
+def test_same_seed_same_bytes_different_seed_differs(layout32: FaceLayout) -> None:
+    a = generate_reflectance(layout32, 32, 7)
+    b = generate_reflectance(FaceLayout.synthetic(32), 32, np.random.default_rng(7))
+    c = generate_reflectance(layout32, 32, 8)
+    for x, y, z in zip(_maps(a), _maps(b), _maps(c), strict=True):
+        assert x.tobytes() == y.tobytes()
+        assert x.tobytes() != z.tobytes()
+    assert a.params == b.params and a.ita == b.ita
+
+
+def test_a_seed_is_required(layout32: FaceLayout) -> None:
+    with pytest.raises(ValueError, match="seed"):
+        generate_reflectance(layout32, 32)
+
+
+def test_shapes_dtypes_and_ranges() -> None:
+    r = generate_reflectance(FaceLayout.synthetic(64), 64, 3)
+    assert r.diffuse_albedo.shape == (64, 64, 3)
+    assert r.specular_albedo.shape == (64, 64, 1)
+    assert r.normals.shape == (64, 64, 3)
+    for m in _maps(r):
+        assert m.dtype == np.float32 and np.isfinite(m).all()
+    assert 0.0 <= r.diffuse_albedo.min() and r.diffuse_albedo.max() <= 1.0
+    assert 0.0 <= r.specular_albedo.min() and r.specular_albedo.max() <= 1.0
+    assert np.allclose(np.linalg.norm(r.normals, axis=-1), 1.0, atol=1e-5)
+    assert (r.normals[..., 2] > 0.2).all()
+    assert r.normals[..., :2].std() > 1e-3  # there is some relief
+    assert r.melanin == r.params.melanin and r.haemoglobin == r.params.haemoglobin
+
+
+def test_layout_at_another_resolution_is_resampled() -> None:
+    r = generate_reflectance(FaceLayout.synthetic(64), 32, 1)
+    assert r.diffuse_albedo.shape == (32, 32, 3)
+
+
+def test_ramp_heightfield_tilts_the_normal_the_right_way() -> None:
+    """z = h(u, v) has normal (-dh/du, -dh/dv, 1): a height rising towards the top of the
+    texture (+v) faces down the texture, so n_y (G) < 0; rising towards +u gives n_x < 0.
+    (An implementation that forgot that row 0 is the top would get the sign of G wrong.)"""
+    res = 16
+    rows, cols = np.mgrid[0:res, 0:res]
+    v = 1.0 - (rows + 0.5) / res
+    u = (cols + 0.5) / res
+    n = height_to_normals(0.5 * v)  # slope 0.5 per unit v
+    expected_y = -0.5 / np.sqrt(1.25)
+    assert np.allclose(n[..., 1], expected_y, atol=1e-6)
+    assert np.allclose(n[..., 0], 0.0, atol=1e-6)
+    n = height_to_normals(0.25 * u)
+    assert np.allclose(n[..., 0], -0.25 / np.sqrt(1.0625), atol=1e-6)
+    assert np.allclose(n[..., 1], 0.0, atol=1e-6)
+    # A bump: its upper flank (rows above the peak) faces up the texture, +G.
+    bump = 0.01 * np.exp(-(((u - 0.5) ** 2 + (v - 0.5) ** 2) / (2 * 0.1**2)))
+    n = height_to_normals(bump)
+    assert n[3, res // 2, 1] > 0.0 and n[res - 4, res // 2, 1] < 0.0
+    assert n[res // 2, res - 4, 0] > 0.0 and n[res // 2, 3, 0] < 0.0
+
+
+def test_smooth_noise_is_band_limited_and_resolution_consistent() -> None:
+    a = smooth_noise(np.random.default_rng(0), 64, cells=4, octaves=1)
+    b = smooth_noise(np.random.default_rng(0), 128, cells=4, octaves=1)
+    assert abs(a.mean()) < 1e-6 and a.std() == pytest.approx(1.0, abs=1e-5)
+    # The same draws at two resolutions describe the same field.
+    assert np.corrcoef(a.ravel(), b[::2, ::2].ravel())[0, 1] > 0.98
+    # Low-pass: neighbouring texels are strongly correlated.
+    assert np.corrcoef(a[:, :-1].ravel(), a[:, 1:].ravel())[0, 1] > 0.95
+
+
+def test_template_is_mirror_symmetric_and_placed() -> None:
+    lm = TEMPLATE_LANDMARKS_UV
+    mirrored = np.stack([1.0 - lm[LANDMARK_MIRROR, 0], lm[LANDMARK_MIRROR, 1]], 1)
+    assert np.allclose(mirrored, lm, atol=1e-12)
+    assert 0.55 < lm[36:48, 1].mean() < 0.65  # eyes near v ~ 0.6
+    assert 0.30 < lm[48:68, 1].mean() < 0.40  # mouth near v ~ 0.35
+    assert lm[0, 0] < 0.5 < lm[16, 0]  # point 0 on the image left
+
+
+def test_regions_are_soft_masks_in_the_right_places() -> None:
+    layout = FaceLayout.synthetic(64)
+    reg = face_regions(layout)
+    assert set(reg) == set(REGION_NAMES)
+    rows = np.arange(64)[:, None] * np.ones((1, 64))
+    for name, mask in reg.items():
+        assert mask.shape == (64, 64) and mask.dtype == np.float32, name
+        assert 0.0 <= mask.min() and mask.max() <= 1.0, name
+        assert mask.max() > 0.5, name
+
+    def centre_row(name: str) -> float:
+        return float((rows * reg[name]).sum() / reg[name].sum())
+
+    # Top to bottom of the texture: forehead, brows, eyes, nose, lips, chin.
+    order = ["forehead", "brows", "eyes", "nose", "lips", "chin"]
+    centres = [centre_row(n) for n in order]
+    assert centres == sorted(centres), dict(zip(order, centres, strict=True))
+    # Left/right symmetric regions of a symmetric template.
+    for name in ("cheeks", "brows", "eye_surround", "lips"):
+        assert np.abs(reg[name] - reg[name][:, ::-1]).max() < 0.05, name
+
+
+def test_features_change_the_maps_as_intended() -> None:
+    layout = FaceLayout.synthetic(64)
+    reg = face_regions(layout)
+    base = sample_params(11)
+    params = dataclasses.replace(
+        base, melanin=0.05, lip_redness=2.5, stubble=0.0, freckles=0, moles=0, specular=0.15
+    )
+    r = generate_reflectance(layout, 64, 11, params=params)
+    lab = linear_srgb_to_lab(r.diffuse_albedo)
+    skin = reg["skin"] > 0.9
+    lips, brows = reg["lips"] > 0.9, reg["brows"] > 0.9
+    assert np.median(lab[lips][:, 1]) > np.median(lab[skin][:, 1]) + 3  # redder lips (a*)
+    assert np.median(lab[brows][:, 0]) < np.median(lab[skin][:, 0]) - 10  # dark brows (L*)
+    spec = r.specular_albedo[..., 0]
+    tzone = (reg["forehead"] > 0.9) | (reg["nose"] > 0.9)
+    assert spec[tzone].mean() > spec[skin & ~tzone].mean() > spec[lips].mean()
+
+
+def test_stubble_darkens_the_beard_area() -> None:
+    layout = FaceLayout.synthetic(64)
+    reg = face_regions(layout)
+    base = dataclasses.replace(sample_params(5), freckles=0, moles=0)
+    smooth = generate_reflectance(layout, 64, 5, dataclasses.replace(base, stubble=0.0))
+    rough = generate_reflectance(layout, 64, 5, dataclasses.replace(base, stubble=1.0))
+    beard = reg["beard"] > 0.9
+    assert rough.diffuse_albedo[beard].mean() < 0.9 * smooth.diffuse_albedo[beard].mean()
+
+
+def test_ita_covers_all_six_classes_over_200_subjects(layout32: FaceLayout) -> None:
+    itas = np.array([generate_reflectance(layout32, 32, seed).ita for seed in range(200)])
+    counts = collections.Counter(ita_class(a) for a in itas)
+    histogram = {name: counts.get(name, 0) for name, _, _ in ITA_CLASSES}
+    print(f"ITA classes over 200 subjects: {histogram}; range [{itas.min():.1f}, {itas.max():.1f}]")
+    assert all(n > 0 for n in histogram.values()), histogram
+
+
+def test_face_layout_validates() -> None:
+    lm = TEMPLATE_LANDMARKS_UV
+    with pytest.raises(ValueError, match="square"):
+        FaceLayout(np.ones((8, 6), bool), lm)
+    with pytest.raises(ValueError, match="empty"):
+        FaceLayout(np.zeros((8, 8), bool), lm)
+    with pytest.raises(ValueError, match="68"):
+        FaceLayout(np.ones((8, 8), bool), lm[:60])
+    with pytest.raises(ValueError, match=r"\[0, 1\]"):
+        FaceLayout(np.ones((8, 8), bool), lm + 1.0)
+
+
+def test_layout_from_a_face_model_like_object() -> None:
+    class Model:
+        name = "fake"
+        landmarks_uv = TEMPLATE_LANDMARKS_UV
+
+        def face_mask_texture(self, size: int) -> np.ndarray:
+            return FaceLayout.synthetic(size).face_mask
+
+    layout = FaceLayout.from_model(Model(), 32)
+    assert layout.res == 32 and np.array_equal(layout.landmarks_uv, TEMPLATE_LANDMARKS_UV)
+    Model.landmarks_uv = None
+    with pytest.raises(ValueError, match="fake"):
+        FaceLayout.from_model(Model(), 32)
