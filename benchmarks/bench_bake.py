@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from datagen.camera import Camera, render_camera
 from datagen.mesh import MeshData, uv_sphere
 from datagen.uv_raster import rasterize_uv
-from datagen.uv_render import BakeSettings, SkinMaps, build_face_scene, render_uv
+from datagen.uv_bake import BakeSettings, SkinMaps, build_face_scene, render_uv
 from envmaps.io import list_envmaps, read_envmap
 from mitsuba_backend import load_mitsuba
 
@@ -85,7 +85,7 @@ def peak_rss_mb(res: int, spp: int, depth: int, kind: str, bake: bool) -> float:
     code = (
         "import sys, resource; sys.path.insert(0, {root!r}); import numpy as np;"
         "from benchmarks.bench_bake import bench_subject, first_envmap;"
-        "from datagen.uv_render import BakeSettings, render_uv;"
+        "from datagen.uv_bake import BakeSettings, render_uv;"
         "_, mesh, maps = bench_subject({res}, {kind!r});"
         "env = first_envmap();"
         "{call}"

@@ -103,7 +103,7 @@ def skin_bsdf(
 
     diffuse_albedo: (H, W, 3) linear RGB in [0, 1]; specular_albedo: (H, W, 1) in [0, 1];
     normals_local: (H, W, 3) unit normals in *Mitsuba's* shading frame (see
-    :func:`datagen.uv_render.to_mitsuba_tangent_space`), or None for the geometric normals.
+    :func:`datagen.uv_bake.to_mitsuba_tangent_space`), or None for the geometric normals.
     """
     spec = np.repeat(np.asarray(specular_albedo, np.float32), 3, axis=-1)
     blend = {
