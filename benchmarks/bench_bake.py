@@ -28,8 +28,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from datagen.camera import Camera, render_camera
 from datagen.mesh import MeshData, uv_sphere
-from datagen.uv_raster import rasterize_uv
 from datagen.uv_bake import BakeSettings, SkinMaps, build_face_scene, render_uv
+from datagen.uv_raster import rasterize_uv
 from envmaps.io import list_envmaps, read_envmap
 from mitsuba_backend import load_mitsuba
 

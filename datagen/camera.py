@@ -18,8 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from datagen.mesh import MeshData
-from datagen.uv_raster import rasterize_uv
 from datagen.uv_bake import SkinMaps, _check_inputs, build_face_scene
+from datagen.uv_raster import rasterize_uv
 from mitsuba_backend import load_mitsuba
 
 __all__ = ["Camera", "CameraRender", "render_camera"]

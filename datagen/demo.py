@@ -19,8 +19,8 @@ import tyro
 
 from datagen.mesh import MeshData, uv_sphere
 from datagen.tonemap import camera_encode
-from datagen.uv_raster import rasterize_uv
 from datagen.uv_bake import BakeSettings, SkinMaps, render_uv
+from datagen.uv_raster import rasterize_uv
 from envmaps.image_io import atomic_path, linear_to_srgb, write_exr, write_png
 from envmaps.io import EnvmapError, list_envmaps, read_envmap
 from envmaps.latlong import normalise_exposure

@@ -7,8 +7,8 @@ import pytest
 
 from datagen.camera import Camera, render_camera
 from datagen.mesh import MeshData, uv_sphere
-from datagen.uv_raster import rasterize_uv
 from datagen.uv_bake import BakeSettings, SkinMaps, render_uv
+from datagen.uv_raster import rasterize_uv
 
 
 @pytest.fixture(scope="module")

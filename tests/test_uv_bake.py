@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from datagen.mesh import MeshData, uv_sphere
-from datagen.uv_raster import rasterize_uv
 from datagen.uv_bake import BakeSettings, RenderInputError, SkinMaps, render_uv
+from datagen.uv_raster import rasterize_uv
 from envmaps.latlong import directions, solid_angles
 from tests.helpers import bump_shadowing, ggx_directional_albedo, mirrored_planes
 
