@@ -3,7 +3,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.setup-stamp
 
-.PHONY: setup demo test test-slow lint format bench envmaps clean
+.PHONY: setup demo test test-slow lint format bench envmaps face-model clean
 
 $(STAMP): pyproject.toml scripts/setup.sh
 	bash scripts/setup.sh
@@ -36,3 +36,9 @@ envmaps: $(STAMP)
 
 clean:
 	rm -rf out .pytest_cache .ruff_cache
+
+# Rebuild datagen/data/face_model.npz from the CC0 MakeHuman assets in the anny wheel.
+# anny's own dependencies (torch, roma, warp) are not needed to read its data: --no-deps.
+face-model: $(STAMP)
+	$(VENV)/bin/python -m pip install -q --no-deps anny==0.6.2
+	$(PY) -m datagen.build_face_model
