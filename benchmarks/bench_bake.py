@@ -9,8 +9,8 @@ the face (covered pixels, face texels). Each is run once to compile its kernels,
     python benchmarks/bench_bake.py            # 256x256 maps, 64 spp, depth 4
     python benchmarks/bench_bake.py --res 128 --spp 16
 
-Peak memory of a 256x256 bake is measured in a fresh subprocess (max RSS), beside the RSS of
-the same process after imports only.
+Peak memory of the bake is measured in a fresh subprocess (its peak RSS, VmHWM), beside the
+peak of the same process without the bake (imports, face generation).
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from datagen.camera import Camera, render_camera
+from datagen.default_faces import FaceGenerator, skin_maps
 from datagen.mesh import MeshData, uv_sphere
 from datagen.uv_bake import BakeSettings, SkinMaps, build_face_scene, render_uv
 from datagen.uv_raster import rasterize_uv
@@ -39,14 +40,8 @@ ROOT = Path(__file__).resolve().parents[1]
 def bench_subject(res: int, kind: str = "face") -> tuple[str, MeshData, SkinMaps]:
     """The default face (model + generated maps), or a textured sphere."""
     if kind == "face":
-        from datagen.face_model import FaceModel
-        from datagen.reflectance import FaceLayout, generate_reflectance
-
-        model = FaceModel.default()
-        mesh = model.mesh(np.zeros(model.n_identity), np.zeros(model.n_expression))
-        refl = generate_reflectance(FaceLayout.from_model(model, res), res, seed=0)
-        maps = SkinMaps(refl.diffuse_albedo, refl.specular_albedo, refl.normals)
-        return "default face", mesh, maps
+        face = FaceGenerator(res).generate(np.random.default_rng(0))
+        return "default face", face.subject.mesh, skin_maps(face.subject)
     maps = SkinMaps.constant(res, (0.6, 0.45, 0.35), specular=0.3)
     return "uv sphere", uv_sphere(0.1, 64, 128), maps
 
@@ -83,13 +78,15 @@ def camera_for(mesh: MeshData, n_texels: int) -> Camera:
 
 def peak_rss_mb(res: int, spp: int, depth: int, kind: str, bake: bool) -> float:
     code = (
-        "import sys, resource; sys.path.insert(0, {root!r}); import numpy as np;"
+        "import sys; sys.path.insert(0, {root!r}); import numpy as np;"
         "from benchmarks.bench_bake import bench_subject, first_envmap;"
         "from datagen.uv_bake import BakeSettings, render_uv;"
         "_, mesh, maps = bench_subject({res}, {kind!r});"
         "env = first_envmap();"
         "{call}"
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)"
+        # VmHWM, not ru_maxrss: Linux carries ru_maxrss over from the forking parent.
+        "hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM')][0];"
+        "print(int(hwm.split()[1]) / 1024)"
     ).format(
         root=str(ROOT),
         res=res,

@@ -1,4 +1,4 @@
-"""``python -m datagen.demo``: a small UV-space render of a sample face under a shipped map.
+"""``python -m datagen.demo``: a UV-space render of a default face under a shipped map.
 
 Writes, into ``--out``: ``texture.exr`` (linear radiance T), ``texture.png`` (T as a camera
 records it: auto-exposed, sRGB), ``diffuse_albedo.png``, ``specular_albedo.png``,
@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 import tyro
 
-from datagen.mesh import MeshData, uv_sphere
+from datagen.default_faces import FaceGenerator, skin_maps
 from datagen.tonemap import camera_encode
-from datagen.uv_bake import BakeSettings, SkinMaps, render_uv
+from datagen.uv_bake import BakeSettings, render_uv
 from datagen.uv_raster import rasterize_uv
 from envmaps.image_io import atomic_path, linear_to_srgb, write_exr, write_png
 from envmaps.io import EnvmapError, list_envmaps, read_envmap
@@ -44,19 +44,6 @@ class DemoConfig:
     seed: int = 0
 
 
-def sample_subject(res: int, seed: int) -> tuple[MeshData, SkinMaps]:
-    """A sample face: a sphere with smooth, skin-like maps (until the face model lands)."""
-    rng = np.random.default_rng(seed)
-    mesh = uv_sphere(0.1, 64, 128)
-    yy, xx = np.mgrid[:res, :res] / res
-    base = np.array([0.62, 0.42, 0.33]) * (0.9 + 0.2 * rng.random(3))
-    blush = np.exp(-((xx - 0.5) ** 2 + (yy - 0.55) ** 2) / 0.01)[..., None]
-    ad = np.clip(base * (1 - 0.25 * blush) + np.array([0.2, 0.0, 0.0]) * blush, 0, 1)
-    maps = SkinMaps.constant(res, 0.5, specular=0.25)
-    maps.diffuse_albedo[:] = ad.astype(np.float32)
-    return mesh, maps
-
-
 def _contact_sheet(path: Path, panels: dict[str, np.ndarray]) -> None:
     import matplotlib
 
@@ -79,7 +66,8 @@ def run(cfg: DemoConfig) -> dict:
         raise ValueError(f"--res must be a positive integer, got {cfg.res}")
     env_path = cfg.envmap or list_envmaps(DEFAULT_ENVMAPS)[0]
     envmap = normalise_exposure(read_envmap(env_path))
-    mesh, maps = sample_subject(cfg.res, cfg.seed)
+    face = FaceGenerator(cfg.res).generate(np.random.default_rng(cfg.seed), name="demo")
+    mesh, maps = face.subject.mesh, skin_maps(face.subject)
     raster = rasterize_uv(mesh, cfg.res)
     t0 = time.perf_counter()
     settings = BakeSettings(spp=cfg.spp, max_depth=cfg.max_depth, seed=cfg.seed)
