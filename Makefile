@@ -3,7 +3,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.setup-stamp
 
-.PHONY: setup demo test test-slow lint format bench envmaps face-model clean
+.PHONY: setup demo demo-bake test test-slow lint format bench envmaps face-model clean
 
 $(STAMP): pyproject.toml scripts/setup.sh
 	bash scripts/setup.sh
@@ -11,7 +11,13 @@ $(STAMP): pyproject.toml scripts/setup.sh
 
 setup: $(STAMP)
 
+# The main job on the embedded defaults: the default dataset, then a contact sheet of it.
 demo: $(STAMP)
+	$(PY) -m datagen.render_uv --envmaps envmaps/ --out data/default
+	$(PY) -m datagen.preview data/default
+
+# A single UV-space render of one default face (seconds), into out/demo/.
+demo-bake: $(STAMP)
 	$(PY) -m datagen.demo --out out/demo
 
 lint: $(STAMP)
@@ -30,6 +36,7 @@ test-slow: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_bake.py
+	$(PY) benchmarks/bench_render_uv.py
 
 envmaps: $(STAMP)
 	$(PY) -m envmaps.generate --out envmaps

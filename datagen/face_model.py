@@ -36,7 +36,6 @@ __all__ = [
     "FaceModel",
     "FaceModelError",
     "FaceParams",
-    "rasterize_uv",
     "save_npz_deterministic",
 ]
 
@@ -334,7 +333,9 @@ class FaceModel:
         """
         if self.uv is None:
             raise FaceModelError(f"{self.name}: the model has no UV layout")
-        return rasterize_uv(self.faces[self.face_mask], self.uv, size) >= 0
+        from datagen.uv_raster import rasterize_uv
+
+        return rasterize_uv(self.mesh(name=f"{self.name} (mean)"), size).face_mask
 
     def expression_index(self, name: str) -> int:
         """Position of a named expression (e.g. ``"jawOpen"``) in the coefficient vector."""
@@ -384,29 +385,6 @@ class FaceModel:
                 raise FaceModelError(f"{self.name}: {key!r} index outside [0, {n - 1}]")
         if not np.isfinite(self.mean_vertices).all():
             raise FaceModelError(f"{self.name}: 'mean_vertices' contains NaN or infinity")
-
-
-def rasterize_uv(faces: np.ndarray, uv: np.ndarray, size: int) -> np.ndarray:
-    """Index of the triangle (F, 3) covering each texel centre of a (size, size) texture in
-    the layout ``uv`` (V, 2), -1 where none does; row 0 is the top (v = 1). Where triangles
-    overlap, the later one wins."""
-    out = np.full((size, size), -1, np.int64)
-    # Texel coordinates: x = u * size - 0.5 is the column, y = (1 - v) * size - 0.5 the row.
-    corners = np.stack([uv[faces, 0] * size - 0.5, (1.0 - uv[faces, 1]) * size - 0.5], axis=-1)
-    lo = np.clip(np.floor(corners.min(axis=1)), 0, size - 1).astype(int)
-    hi = np.clip(np.ceil(corners.max(axis=1)), 0, size - 1).astype(int)
-    for k, (c, (x0, y0), (x1, y1)) in enumerate(zip(corners, lo, hi, strict=True)):
-        xs, ys = np.meshgrid(np.arange(x0, x1 + 1), np.arange(y0, y1 + 1))
-        e1, e2 = c[1] - c[0], c[2] - c[0]
-        det = e1[0] * e2[1] - e1[1] * e2[0]
-        if abs(det) < 1e-12:
-            continue
-        px, py = xs - c[0, 0], ys - c[0, 1]
-        s = (px * e2[1] - py * e2[0]) / det
-        t = (py * e1[0] - px * e1[1]) / det
-        inside = (s >= 0) & (t >= 0) & (s + t <= 1)
-        out[ys[inside], xs[inside]] = k
-    return out
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:

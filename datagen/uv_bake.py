@@ -34,12 +34,14 @@ from datagen.scene import (
 )
 from datagen.uv_raster import UVRaster, rasterize_uv
 from envmaps.io import validate_envmap
+from envmaps.latlong import to_mitsuba_rows
 from mitsuba_backend import load_mitsuba
 
 __all__ = [
     "BakeSettings",
     "RenderInputError",
     "SkinMaps",
+    "UVBaker",
     "dilate_to_uncovered",
     "render_uv",
     "to_mitsuba_tangent_space",
@@ -157,7 +159,7 @@ def dilate_to_uncovered(image: np.ndarray, covered: np.ndarray) -> np.ndarray:
     return image[rows, cols]
 
 
-def _check_inputs(mesh: MeshData, maps: SkinMaps, envmap: np.ndarray, exposure: float) -> None:
+def _check_subject(mesh: MeshData, maps: SkinMaps) -> None:
     if not isinstance(mesh, MeshData):
         raise RenderInputError(f"mesh must be a MeshData, got {type(mesh).__name__}")
     try:
@@ -165,12 +167,51 @@ def _check_inputs(mesh: MeshData, maps: SkinMaps, envmap: np.ndarray, exposure: 
     except ValueError as err:
         raise RenderInputError(str(err)) from err
     maps.validate()
+
+
+def _check_lighting(envmap: np.ndarray, exposure: float) -> None:
     try:
         validate_envmap(envmap, source="envmap")
     except ValueError as err:
         raise RenderInputError(str(err)) from err
     if not (np.isfinite(exposure) and exposure > 0):
         raise RenderInputError(f"exposure must be a positive finite factor, got {exposure}")
+
+
+def _check_inputs(mesh: MeshData, maps: SkinMaps, envmap: np.ndarray, exposure: float) -> None:
+    _check_subject(mesh, maps)
+    _check_lighting(envmap, exposure)
+
+
+def _scene_textures(maps: SkinMaps, raster: UVRaster) -> dict[str, np.ndarray]:
+    """The maps as the scene holds them: dilated past the UV islands, normals in Mitsuba's
+    shading frame, both albedos doubled for the 1/2 blend (see :mod:`datagen.scene`)."""
+    covered = raster.covered
+    return {
+        "diffuse": dilate_to_uncovered(maps.diffuse_albedo, covered),
+        "specular": dilate_to_uncovered(maps.specular_albedo, covered),
+        "normals": dilate_to_uncovered(to_mitsuba_tangent_space(maps.normals, raster), covered),
+    }
+
+
+def _uses_normalmap(maps: SkinMaps, raster: UVRaster) -> bool:
+    n = maps.normals
+    return not (np.allclose(n[..., :2], 0.0) and np.allclose(n[..., 2], 1.0))
+
+
+def _texture_keys(normalmap: bool, textures: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    prefix = "face.bsdf.nested_bsdf." if normalmap else "face.bsdf."
+    keys = {
+        prefix + "bsdf_0.reflectance.data": 2.0 * textures["diffuse"],
+        prefix + "bsdf_1.specular_reflectance.data": 2.0 * np.repeat(textures["specular"], 3, -1),
+    }
+    if normalmap:
+        keys["face.bsdf.normalmap.data"] = (textures["normals"] + 1.0) * 0.5
+    return keys
+
+
+def _flat(mi, params, key: str, value: np.ndarray):
+    return type(params[key])(np.ascontiguousarray(value, np.float32).ravel())
 
 
 def build_face_scene(
@@ -186,12 +227,9 @@ def build_face_scene(
     sensor: dict | None = None,
 ):
     """Load the Mitsuba scene of a face; shared by the UV and the camera renderer."""
-    covered = raster.covered
-    ad = dilate_to_uncovered(maps.diffuse_albedo, covered)
-    spec = dilate_to_uncovered(maps.specular_albedo, covered)
-    normals = dilate_to_uncovered(to_mitsuba_tangent_space(maps.normals, raster), covered)
-    flat = np.allclose(normals[..., :2], 0.0) and np.allclose(normals[..., 2], 1.0)
-    bsdf = skin_bsdf(mi, ad, spec, None if flat else normals, roughness)
+    textures = _scene_textures(maps, raster)
+    normals = textures["normals"] if _uses_normalmap(maps, raster) else None
+    bsdf = skin_bsdf(mi, textures["diffuse"], textures["specular"], normals, roughness)
     shape = mitsuba_mesh(mi, mesh, bsdf)
     emitter = envmap_emitter(mi, envmap, rotation_deg, exposure)
     return mi.load_dict(scene_dict(shape, emitter, path_integrator(max_depth), sensor))
@@ -221,6 +259,114 @@ def _view_directions(
     return d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-30)
 
 
+class UVBaker:
+    """A loaded face scene that bakes repeatedly, with lighting and subject swapped in place.
+
+    Keeping one Mitsuba scene and updating its parameters (``mi.traverse``) lets drjit reuse
+    its compiled kernels between bakes instead of compiling a path tracer per call; a dataset
+    renders many subjects with one baker. Same-sized inputs are updated in place, others
+    rebuild the scene.
+    """
+
+    def __init__(
+        self,
+        mesh: MeshData,
+        maps: SkinMaps,
+        envmap: np.ndarray,
+        *,
+        rotation_deg: float = 0.0,
+        exposure: float = 1.0,
+        raster: UVRaster | None = None,
+        max_depth: int = 4,
+        roughness: float = SKIN_ROUGHNESS,
+    ) -> None:
+        self.mi = load_mitsuba()
+        self.max_depth, self.roughness = max_depth, roughness
+        self.scene = None
+        self.set_subject(mesh, maps, raster)
+        self.set_lighting(envmap, rotation_deg, exposure)
+
+    def set_subject(self, mesh: MeshData, maps: SkinMaps, raster: UVRaster | None = None) -> None:
+        """Swap the face: mesh, maps and (optionally) its precomputed raster."""
+        _check_subject(mesh, maps)
+        h, w = maps.shape
+        if raster is None:
+            raster = rasterize_uv(mesh, (h, w))
+        elif raster.shape != (h, w):
+            raise RenderInputError(f"raster is {raster.shape} but the maps are {(h, w)}")
+        same = (
+            self.scene is not None
+            and mesh.faces.shape == self.mesh.faces.shape
+            and np.array_equal(mesh.faces, self.mesh.faces)
+            and len(mesh.vertices) == len(self.mesh.vertices)
+            and maps.shape == self.maps.shape
+            and _uses_normalmap(maps, raster) == self._normalmap
+        )
+        self.mesh, self.maps, self.raster = mesh, maps, raster
+        if not same:
+            self.scene = None  # rebuilt with the lighting
+            return
+        params = self.params
+        textures = _scene_textures(maps, raster)
+        params["face.vertex_positions"] = _flat(self.mi, params, "face.vertex_positions",
+                                                mesh.vertices)  # fmt: skip
+        params["face.vertex_normals"] = _flat(self.mi, params, "face.vertex_normals", mesh.normals)
+        uv = np.stack([mesh.uv[:, 0], 1.0 - mesh.uv[:, 1]], -1)
+        params["face.vertex_texcoords"] = _flat(self.mi, params, "face.vertex_texcoords", uv)
+        for key, value in _texture_keys(self._normalmap, textures).items():
+            params[key] = self.mi.TensorXf(np.ascontiguousarray(value, np.float32))
+        params.update()
+
+    def set_lighting(self, envmap: np.ndarray, rotation_deg: float = 0.0, exposure: float = 1.0):
+        """Swap the environment map, its rotation about +Y and its exposure factor."""
+        _check_lighting(envmap, exposure)
+        if self.scene is None or np.shape(envmap) != self._env_shape:
+            self._build(envmap)
+        # Always set through the parameters, even after a rebuild: a transform loaded with the
+        # scene and one set here differ in the last bits, and bakes must not depend on history.
+        import drjit as dr
+
+        mi, params = self.mi, self.params
+        rows = to_mitsuba_rows(envmap)
+        # Mitsuba stores the map with one halo column on each side (last, ..., first).
+        padded = np.concatenate([rows[:, -1:], rows, rows[:, :1]], axis=1)
+        params["light.data"] = mi.TensorXf(np.ascontiguousarray(padded, np.float32))
+        # Opaque values: literals would be compiled into the kernel, one kernel per sample.
+        scale = mi.Float(float(exposure))
+        to_world = mi.AffineTransform4f(
+            mi.ScalarTransform4f().rotate([0.0, 1.0, 0.0], float(rotation_deg))
+        )
+        dr.make_opaque(scale, to_world)
+        params["light.scale"] = scale
+        params["light.to_world"] = to_world
+        params.update()
+
+    def _build(self, envmap: np.ndarray) -> None:
+        self.scene = build_face_scene(
+            self.mi, self.mesh, self.maps, self.raster, envmap, 0.0, 1.0, self.max_depth,
+            self.roughness,
+        )  # fmt: skip
+        self.params = self.mi.traverse(self.scene)
+        self._env_shape = np.shape(envmap)
+        self._normalmap = _uses_normalmap(self.maps, self.raster)
+
+    def bake(self, settings: BakeSettings | None = None) -> np.ndarray:
+        """Outgoing radiance of every face-region texel: (H, W, 3) linear float32, 0 elsewhere."""
+        settings = settings or BakeSettings(max_depth=self.max_depth, roughness=self.roughness)
+        settings.validate()
+        if (settings.max_depth, settings.roughness) != (self.max_depth, self.roughness):
+            raise RenderInputError(
+                f"this baker's scene has max_depth={self.max_depth} and roughness="
+                f"{self.roughness}; settings ask for {settings.max_depth} and {settings.roughness}"
+            )
+        h, w = self.maps.shape
+        idx = np.flatnonzero(self.raster.face_mask)
+        out = np.zeros((h * w, 3), np.float32)
+        if len(idx):
+            out[idx] = _trace_texels(self.mi, self.scene, self.mesh, self.raster, idx, settings)
+        return out.reshape(h, w, 3)
+
+
 def render_uv(
     mesh: MeshData,
     maps: SkinMaps,
@@ -236,35 +382,15 @@ def render_uv(
     mesh: with UVs; maps: the face's reflectance maps (size H x W); envmap: (h, 2h, 3) linear
     lat-long radiance (Mitsuba convention, see :mod:`envmaps.latlong`), rotated about +Y by
     ``rotation_deg`` and multiplied by ``exposure``. ``raster`` may be passed to reuse one.
+    For many bakes of similar scenes, keep a :class:`UVBaker` instead.
     """
     settings = settings or BakeSettings()
     settings.validate()
-    _check_inputs(mesh, maps, envmap, exposure)
-    h, w = maps.shape
-    if raster is None:
-        raster = rasterize_uv(mesh, (h, w))
-    elif raster.shape != (h, w):
-        raise RenderInputError(f"raster is {raster.shape} but the maps are {(h, w)}")
-    idx = np.flatnonzero(raster.face_mask)
-    out = np.zeros((h * w, 3), np.float32)
-    if len(idx) == 0:
-        return out.reshape(h, w, 3)
-
-    mi = load_mitsuba()
-    scene = build_face_scene(
-        mi,
-        mesh,
-        maps,
-        raster,
-        envmap,
-        rotation_deg,
-        exposure,
-        settings.max_depth,
-        settings.roughness,
-    )
-    radiance = _trace_texels(mi, scene, mesh, raster, idx, settings)
-    out[idx] = radiance
-    return out.reshape(h, w, 3)
+    baker = UVBaker(
+        mesh, maps, envmap, rotation_deg=rotation_deg, exposure=exposure, raster=raster,
+        max_depth=settings.max_depth, roughness=settings.roughness,
+    )  # fmt: skip
+    return baker.bake(settings)
 
 
 def _trace_texels(
@@ -292,7 +418,9 @@ def _trace_texels(
             dr.gather(mi.Point3f, origin_dr, texel), dr.gather(mi.Vector3f, dir_dr, texel)
         )
         sampler = mi.load_dict({"type": "independent"})
-        sampler.seed(settings.seed * 1_000_003 + pass_index, lanes)
+        pass_seed = np.random.SeedSequence([settings.seed, pass_index]).generate_state(1)[0]
+        # An opaque seed: a literal would be baked into the kernel and force a recompile.
+        sampler.seed(dr.opaque(mi.UInt32, int(pass_seed)), lanes)
         radiance, _, _ = integrator.sample(scene, sampler, ray)
         # Per-texel sums in a fixed order (deterministic, unlike an atomic scatter-add): make
         # the samples of each texel contiguous with one gather, then sum blocks of k.

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from datagen.mesh import MeshData, uv_sphere
-from datagen.uv_bake import BakeSettings, RenderInputError, SkinMaps, render_uv
+from datagen.uv_bake import BakeSettings, RenderInputError, SkinMaps, UVBaker, render_uv
 from datagen.uv_raster import rasterize_uv
 from envmaps.latlong import directions, solid_angles
 from tests.helpers import bump_shadowing, ggx_directional_albedo, mirrored_planes
@@ -184,3 +184,29 @@ def test_bad_settings_are_named(sphere: MeshData) -> None:
         render_uv(sphere, SkinMaps.constant(8, 0.5), env, settings=BakeSettings(spp=0))
     with pytest.raises(RenderInputError, match="camera_position"):
         render_uv(sphere, SkinMaps.constant(8, 0.5), env, settings=BakeSettings(view="camera"))
+
+
+def test_baker_reuse_gives_the_same_bytes_as_fresh_bakes() -> None:
+    """Swapping subject and lighting in place (kernel reuse) changes nothing in the result."""
+    res = 16
+    rng = np.random.default_rng(0)
+    envs = [rng.random((8, 16, 3)).astype(np.float32) * 2 for _ in range(2)]
+    meshes = [uv_sphere(0.1 + 0.02 * i, rows=8, cols=16) for i in range(2)]
+    maps = []
+    for _ in range(2):
+        m = SkinMaps.constant(res, tuple(rng.uniform(0.2, 0.8, 3)), specular=0.3)
+        m.normals[:] = [0.1, -0.2, 0.97]
+        m.normals /= np.linalg.norm(m.normals, axis=-1, keepdims=True)
+        maps.append(m)
+    settings = BakeSettings(spp=4, max_depth=3, seed=7)
+    baker = None
+    for mesh, m in zip(meshes, maps, strict=True):
+        if baker is None:
+            baker = UVBaker(mesh, m, envs[0], max_depth=3)
+        else:
+            baker.set_subject(mesh, m)
+        for j, env in enumerate(envs):
+            baker.set_lighting(env, rotation_deg=37.0 * (j + 1), exposure=1.5)
+            fresh = render_uv(mesh, m, env, rotation_deg=37.0 * (j + 1), exposure=1.5,
+                              settings=settings)  # fmt: skip
+            assert baker.bake(settings).tobytes() == fresh.tobytes()

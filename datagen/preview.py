@@ -1,0 +1,88 @@
+"""``python -m datagen.preview DIR``: a contact sheet of random samples of a dataset.
+
+One row per sample: T (auto-exposed, sRGB, as the model sees it), Ad (sRGB), As and N
+((n + 1) / 2), with the sample id, its environment map, rotation and exposure. Reads only what
+``datagen.render_uv`` wrote; writes ``DIR/preview.png`` (or ``--out``).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import tyro
+
+from datagen.render_uv import pack_sample
+from envmaps.image_io import atomic_path
+
+__all__ = ["PreviewConfig", "contact_sheet", "main"]
+
+
+@dataclass
+class PreviewConfig:
+    dataset: tyro.conf.Positional[Path]
+    """Dataset folder (holds manifest.json)."""
+    n: int = 6
+    """Samples to show."""
+    seed: int = 0
+    split: str | None = None
+    """Only samples of this split (train, val or test)."""
+    out: Path | None = None
+    """Output PNG (default DIR/preview.png)."""
+
+
+def contact_sheet(dataset: Path, ids: list[str], records: dict[str, dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    titles = ("T (camera)", "diffuse albedo", "specular albedo", "normals")
+    fig, axes = plt.subplots(len(ids), 4, figsize=(8, 2.15 * len(ids)), squeeze=False)
+    for row, sample_id in enumerate(ids):
+        packed, _, _ = pack_sample(dataset / "samples" / sample_id)
+        panels = (packed[..., 0:3], packed[..., 3:6], packed[..., 6], packed[..., 7:10])
+        for col, (ax, image) in enumerate(zip(axes[row], panels, strict=True)):
+            ax.imshow(image, cmap="gray" if image.ndim == 2 else None, vmin=0, vmax=1)
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if row == 0:
+                ax.set_title(titles[col], fontsize=9)
+        r = records[sample_id]
+        axes[row, 0].set_ylabel(
+            f"{sample_id} ({r['split']})\n{Path(r['envmap']).stem}\n"
+            f"rot {r['rotation_deg']:.0f}°, exp {r['exposure']:.2f}",
+            fontsize=7,
+        )
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    cfg = tyro.cli(PreviewConfig, args=argv, description=__doc__.splitlines()[0])
+    manifest_path = cfg.dataset / "manifest.json"
+    if not manifest_path.is_file():
+        print(f"datagen.preview: error: {manifest_path}: no manifest (dataset incomplete?)",
+              file=sys.stderr)  # fmt: skip
+        return 2
+    manifest = json.loads(manifest_path.read_text())
+    records = {r["id"]: r for r in manifest["samples"]}
+    ids = sorted(i for i, r in records.items() if cfg.split in (None, r["split"]))
+    if not ids:
+        print(f"datagen.preview: error: no samples in split {cfg.split!r}", file=sys.stderr)
+        return 2
+    rng = np.random.default_rng(cfg.seed)
+    chosen = sorted(rng.choice(ids, size=min(cfg.n, len(ids)), replace=False))
+    out = cfg.out or cfg.dataset / "preview.png"
+    contact_sheet(cfg.dataset, list(chosen), records, out)
+    print(f"datagen.preview: {len(chosen)} samples -> {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,181 @@
+"""The dataset command: format, determinism, resumption after SIGKILL, shards, bad input."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from datagen.render_uv import RenderUVConfig, main, run
+from envmaps.image_io import read_exr, write_exr
+from envmaps.io import list_envmaps
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ["--num-subjects", "5", "--per-subject", "2", "--res", "16", "--spp", "2",
+        "--max-depth", "2"]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def envdir(tmp_path_factory) -> Path:
+    """Six small maps (the shipped ones downsampled): enough for disjoint split lighting."""
+    from envmaps.io import read_envmap
+
+    folder = tmp_path_factory.mktemp("envmaps")
+    for path in list_envmaps(ROOT / "envmaps")[::4][:6]:
+        env = read_envmap(path)
+        write_exr(folder / path.name, env.reshape(16, 8, 32, 8, 3).mean((1, 3)))
+    return folder
+
+
+def _cfg(out: Path, envdir: Path, *extra: str) -> RenderUVConfig:
+    import tyro
+
+    return tyro.cli(RenderUVConfig, args=["--envmaps", str(envdir), "--out", str(out), *TINY,
+                                          *extra])  # fmt: skip
+
+
+def _maps(out: Path) -> dict[str, bytes]:
+    """Every sample file's decoded contents (EXR bytes on disk may embed nothing else)."""
+    data = {}
+    for folder in sorted((out / "samples").iterdir()):
+        for f in sorted(folder.iterdir()):
+            data[f"{folder.name}/{f.name}"] = f.read_bytes()
+    return data
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, envdir) -> Path:
+    out = tmp_path_factory.mktemp("ref") / "ds"
+    summary = run(_cfg(out, envdir), progress=False)
+    assert summary["complete"] and summary["written"] == 10
+    return out
+
+
+def test_manifest_describes_the_dataset(reference: Path) -> None:
+    m = json.loads((reference / "manifest.json").read_text())
+    assert m["schema_version"] == 1 and m["uv_size"] == [16, 16]
+    assert {c["name"] for c in m["channels"]} >= {"texture", "diffuse_albedo", "normals"}
+    need = {"id", "subject", "split", "envmap", "rotation_deg", "exposure", "ita_before",
+            "ita_after", "seed"}  # fmt: skip
+    assert len(m["samples"]) == 10 and all(need <= set(r) for r in m["samples"])
+    splits = m["splits"]
+    subjects = [set(splits[s]["subjects"]) for s in ("train", "val", "test")]
+    assert sum(map(len, subjects)) == 5
+    assert len(set.union(*subjects)) == 5  # no subject in two splits
+    # The test split is lit only by maps that no training sample uses.
+    train_maps = {r["envmap"] for r in m["samples"] if r["split"] == "train"}
+    test_maps = {r["envmap"] for r in m["samples"] if r["split"] == "test"}
+    assert test_maps and not (train_maps & test_maps)
+    for r in m["samples"]:
+        folder = reference / "samples" / r["id"]
+        texture = read_exr(folder / "texture.exr")
+        assert texture.shape == (16, 16, 3) and np.isfinite(texture).all()
+        assert read_exr(folder / "specular_albedo.exr").shape == (16, 16, 1)
+        n = read_exr(folder / "normals.exr")
+        assert np.allclose(np.linalg.norm(n, axis=-1), 1.0, atol=1e-3)
+    packed = np.load(reference / "packed" / "train.npy")
+    ids = m["packed"]["splits"]["train"]["ids"]
+    assert packed.shape == (len(ids), 16, 16, 10) and packed.dtype == np.float16
+    assert 0.0 <= packed.min() and packed.max() <= 1.0
+
+
+def test_same_config_same_bytes(reference: Path, envdir: Path, tmp_path: Path) -> None:
+    out = tmp_path / "again"
+    run(_cfg(out, envdir), progress=False)
+    assert _maps(out) == _maps(reference)
+    a = json.loads((out / "manifest.json").read_text())
+    b = json.loads((reference / "manifest.json").read_text())
+    assert a == b
+    other = tmp_path / "other"
+    run(_cfg(other, envdir, "--seed", "1"), progress=False)
+    assert _maps(other) != _maps(reference)
+
+
+def test_shards_merge_into_the_single_run(reference: Path, envdir: Path, tmp_path: Path) -> None:
+    out = tmp_path / "sharded"
+    procs = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "datagen.render_uv",
+                "--envmaps",
+                str(envdir),
+                "--out",
+                str(out),
+                *TINY,
+                "--shard",
+                f"{i}/2",
+            ],
+            cwd=ROOT,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+        )
+        for i in range(2)
+    ]
+    for p in procs:
+        assert p.wait(timeout=300) == 0, p.stderr.read()
+    if not (out / "manifest.json").exists():  # both finished at once: a re-run merges
+        assert main(["--envmaps", str(envdir), "--out", str(out), *TINY, "--shard", "0/2"]) == 0
+    assert _maps(out) == _maps(reference)
+    assert json.loads((out / "manifest.json").read_text()) == json.loads(
+        (reference / "manifest.json").read_text()
+    )
+
+
+def test_sigkill_then_resume(reference: Path, envdir: Path, tmp_path: Path) -> None:
+    out = tmp_path / "killed"
+    args = [sys.executable, "-m", "datagen.render_uv", "--envmaps", str(envdir), "--out",
+            str(out), *TINY]  # fmt: skip
+    proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list((out / "samples").glob("face_*"))) < 3:
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    finished = {p.name: p.stat().st_mtime_ns for p in (out / "samples").glob("face_*")}
+    assert 3 <= len(finished) < 10 and not (out / "manifest.json").exists()
+    subprocess.run(args, cwd=ROOT, check=True, capture_output=True, timeout=300)
+    for name, mtime in finished.items():  # finished samples were not redone
+        assert (out / "samples" / name).stat().st_mtime_ns == mtime
+    assert not list((out / "samples").glob(".tmp-*"))
+    assert _maps(out) == _maps(reference)
+
+
+@pytest.mark.parametrize("problem", ["empty", "broken", "res", "subject"])
+def test_bad_input_leaves_no_manifest(problem: str, envdir: Path, tmp_path: Path) -> None:
+    out = tmp_path / "ds"
+    env = envdir
+    extra: list[str] = []
+    if problem == "empty":
+        env = tmp_path / "no_maps"
+        env.mkdir()
+        expect = "no_maps"
+    elif problem == "broken":
+        env = tmp_path / "maps"
+        env.mkdir()
+        (env / "sky.exr").write_bytes(b"garbage")
+        expect = "sky.exr"
+    elif problem == "res":
+        extra = ["--res", "0"]
+        expect = "--res"
+    else:
+        subjects = tmp_path / "subjects"
+        (subjects / "alice").mkdir(parents=True)
+        (subjects / "alice" / "mesh.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\n"
+                                                     "vt 1 0\nvt 0 1\nf 1/1 2/2 3/3\n")  # fmt: skip
+        extra = ["--subjects", str(subjects)]
+        expect = "alice"
+    args = ["--envmaps", str(env), "--out", str(out), *TINY, *extra]
+    proc = subprocess.run([sys.executable, "-m", "datagen.render_uv", *args], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    assert expect in proc.stderr
+    assert not (out / "manifest.json").exists()
