@@ -75,7 +75,7 @@ def run(cfg: DemoConfig) -> dict:
         mesh, maps, envmap, rotation_deg=cfg.rotation_deg, settings=settings, raster=raster
     )
     seconds = time.perf_counter() - t0
-    shown, scale = camera_encode(texture, raster.face_mask)
+    shown = camera_encode(texture)
 
     out = cfg.out
     write_exr(out / "texture.exr", texture)
@@ -87,7 +87,7 @@ def run(cfg: DemoConfig) -> dict:
     _contact_sheet(
         out / "contact_sheet.png",
         {
-            "T (auto-exposed)": shown,
+            "T (camera)": shown,
             "diffuse albedo": linear_to_srgb(maps.diffuse_albedo),
             "specular albedo": maps.specular_albedo[..., 0],
             "normals": (maps.normals + 1) / 2,
@@ -97,7 +97,6 @@ def run(cfg: DemoConfig) -> dict:
         "config": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()},
         "envmap": str(env_path),
         "bake_seconds": round(seconds, 3),
-        "exposure_scale": scale,
         "face_texels": int(raster.face_mask.sum()),
     }
     with atomic_path(out / "config.json") as tmp:

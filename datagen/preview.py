@@ -1,6 +1,6 @@
 """``python -m datagen.preview DIR``: a contact sheet of random samples of a dataset.
 
-One row per sample: T (auto-exposed, sRGB, as the model sees it), Ad (sRGB), As and N
+One row per sample: T (sRGB, as the model sees it), Ad (sRGB), As and N
 ((n + 1) / 2), with the sample id, its environment map, rotation and exposure. Reads only what
 ``datagen.render_uv`` wrote; writes ``DIR/preview.png`` (or ``--out``).
 """
@@ -43,7 +43,7 @@ def contact_sheet(dataset: Path, ids: list[str], records: dict[str, dict], path:
     titles = ("T (camera)", "diffuse albedo", "specular albedo", "normals")
     fig, axes = plt.subplots(len(ids), 4, figsize=(8, 2.15 * len(ids)), squeeze=False)
     for row, sample_id in enumerate(ids):
-        packed, _, _ = pack_sample(dataset / "samples" / sample_id)
+        packed, _ = pack_sample(dataset / "samples" / sample_id)
         panels = (packed[..., 0:3], packed[..., 3:6], packed[..., 6], packed[..., 7:10])
         for col, (ax, image) in enumerate(zip(axes[row], panels, strict=True)):
             ax.imshow(image, cmap="gray" if image.ndim == 2 else None, vmin=0, vmax=1)

@@ -45,6 +45,7 @@ from tqdm import tqdm
 
 from datagen.default_faces import FaceGenerator
 from datagen.subjects import Subject, SubjectError, list_subjects, load_subject
+from datagen.tonemap import CAMERA_GAIN, camera_encode
 from envmaps.image_io import atomic_path, linear_to_srgb, read_exr, write_exr, write_png
 from envmaps.io import EnvmapError, list_envmaps, read_envmap
 from envmaps.latlong import mean_radiance, sample_exposure, sample_rotation
@@ -451,22 +452,21 @@ def code_version() -> str:
     return f"relightify-toolkit {version('relightify-toolkit')} ({commit})"
 
 
-def pack_sample(folder: Path) -> tuple[np.ndarray, np.ndarray, float]:
-    """(H, W, 10) float32 in model space, the face mask, and T's auto-exposure scale.
+def pack_sample(folder: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(H, W, 10) float32 in model space, and the face mask.
 
-    Model space: T auto-exposed (95th percentile of face luminance -> 0.8) and sRGB-encoded,
-    clipped to [0, 1]; Ad sRGB-encoded; As as is; N as (n + 1) / 2. All in [0, 1].
+    Model space: T as a camera records it (:func:`datagen.tonemap.camera_encode`: fixed gain,
+    sRGB, clipped to [0, 1]); Ad sRGB-encoded; As as is; N as (n + 1) / 2. All in [0, 1].
     """
-    from datagen.tonemap import camera_encode
     from envmaps.image_io import read_png
 
     texture = read_exr(folder / "texture.exr")
     face_mask = read_png(folder / "face_mask.png")[..., 0] > 0.5
-    t_srgb, scale = camera_encode(texture, face_mask)
+    t_srgb = camera_encode(texture)
     ad = linear_to_srgb(read_exr(folder / "diffuse_albedo.exr"))
     spec = np.clip(read_exr(folder / "specular_albedo.exr"), 0.0, 1.0)
     normals = np.clip((read_exr(folder / "normals.exr") + 1.0) * 0.5, 0.0, 1.0)
-    return np.concatenate([t_srgb, ad, spec, normals], -1), face_mask, float(scale)
+    return np.concatenate([t_srgb, ad, spec, normals], -1), face_mask
 
 
 def merge(cfg: RenderUVConfig, plan: Plan) -> dict | None:
@@ -486,9 +486,7 @@ def merge(cfg: RenderUVConfig, plan: Plan) -> dict | None:
         data = np.zeros((len(ids), cfg.res, cfg.res, len(PACKED_CHANNELS)), np.float16)
         masks = np.zeros((len(ids), cfg.res, cfg.res), np.uint8)
         for i, r in enumerate(ids):
-            packed, face_mask, scale = pack_sample(_sample_dir(cfg.out, r["id"]))
-            data[i], masks[i] = packed, face_mask
-            r["t_display_scale"] = scale
+            data[i], masks[i] = pack_sample(_sample_dir(cfg.out, r["id"]))
         for name, array in ((f"{split}.npy", data), (f"{split}_face_mask.npy", masks)):
             with atomic_path(cfg.out / "packed" / name) as tmp, open(tmp, "wb") as f:
                 np.save(f, array)
@@ -507,9 +505,9 @@ def merge(cfg: RenderUVConfig, plan: Plan) -> dict | None:
             "dtype": "float16",
             "layout": "(N, H, W, C), row 0 = top of the texture",
             "channels": PACKED_CHANNELS,
-            "notes": "T: auto-exposed (95th percentile of face luminance -> 0.8; the scale is "
-            "each sample's t_display_scale), sRGB-encoded, clipped to [0, 1]. Ad: sRGB-encoded. "
-            "As: linear. N: (n + 1) / 2.",
+            "notes": f"T: radiance times the camera gain {CAMERA_GAIN}, sRGB-encoded, clipped "
+            "to [0, 1] (maps are normalised to mean radiance 1 before their exposure factor). "
+            "Ad: sRGB-encoded. As: linear. N: (n + 1) / 2.",
             "splits": packed_info,
         },
         "splits": {

@@ -1,9 +1,13 @@
 """From rendered radiance to what a camera records (the space the model sees ``T`` in).
 
 DESIGN: ``T`` is "exposure-normalised linear radiance, sRGB encoded, clipped to [0, 1]: the
-same space as a texture unwrapped from a photo". The exposure is set per sample, like a
-camera's auto-exposure: the 95th percentile of the face region's luminance maps to
-``AUTO_EXPOSURE_TARGET`` (so highlights may clip, as in photos, but skin does not).
+same space as a texture unwrapped from a photo". The exposure normalisation is that of the
+lighting: every environment map is scaled to mean radiance 1 over the sphere before its random
+exposure factor (``--exposure-ev``, +-1 stop by default) is applied, so a white Lambertian
+surface under uniform light of the normalised map records exactly 1.0. The camera then applies
+a fixed gain, ``CAMERA_GAIN``, and the sRGB curve. A per-image auto-exposure (e.g. of the face's
+brightest texels) would instead erase the skin's absolute albedo from ``T``: a dark and a light
+face would record alike.
 """
 
 from __future__ import annotations
@@ -11,27 +15,12 @@ from __future__ import annotations
 import numpy as np
 
 from envmaps.image_io import linear_to_srgb
-from envmaps.latlong import LUMINANCE_WEIGHTS
 
-__all__ = ["AUTO_EXPOSURE_TARGET", "auto_exposure", "camera_encode"]
+__all__ = ["CAMERA_GAIN", "camera_encode"]
 
-AUTO_EXPOSURE_TARGET = 0.8
-PERCENTILE = 95.0
+CAMERA_GAIN = 1.0
 
 
-def auto_exposure(radiance: np.ndarray, face_mask: np.ndarray) -> float:
-    """Scale that maps the face's 95th-percentile luminance to AUTO_EXPOSURE_TARGET.
-
-    radiance: (H, W, 3) linear; face_mask: (H, W) bool. Returns 1.0 for an empty or black face.
-    """
-    lum = np.asarray(radiance, np.float64)[face_mask] @ LUMINANCE_WEIGHTS
-    if lum.size == 0:
-        return 1.0
-    level = float(np.percentile(lum, PERCENTILE))
-    return AUTO_EXPOSURE_TARGET / level if level > 0 else 1.0
-
-
-def camera_encode(radiance: np.ndarray, face_mask: np.ndarray, scale: float | None = None):
-    """(H, W, 3) linear radiance -> sRGB-encoded values in [0, 1], and the scale used."""
-    scale = auto_exposure(radiance, face_mask) if scale is None else scale
-    return linear_to_srgb(np.asarray(radiance) * scale), scale
+def camera_encode(radiance: np.ndarray, gain: float = CAMERA_GAIN) -> np.ndarray:
+    """(H, W, 3) linear radiance (under an exposure-normalised map) -> sRGB in [0, 1]."""
+    return linear_to_srgb(np.asarray(radiance) * gain)

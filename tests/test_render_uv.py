@@ -179,3 +179,12 @@ def test_bad_input_leaves_no_manifest(problem: str, envdir: Path, tmp_path: Path
     assert proc.returncode == 2, proc.stderr
     assert expect in proc.stderr
     assert not (out / "manifest.json").exists()
+
+
+def test_preview_of_the_dataset(reference: Path, tmp_path: Path) -> None:
+    from datagen import preview
+    from envmaps.image_io import read_png
+
+    out = tmp_path / "preview.png"
+    assert preview.main([str(reference), "--n", "3", "--out", str(out)]) == 0
+    assert read_png(out).std() > 0.05

@@ -1,0 +1,120 @@
+"""``python -m datagen.preview_faces --out DIR``: a contact sheet of generated default faces.
+
+One row per subject: diffuse albedo (sRGB), specular albedo, normals ((n + 1) / 2), the UV bake
+and a three-quarter camera render under a shipped environment map, with the subject's ITA and
+skin-tone class. Writes ``DIR/faces.png`` and ``DIR/faces.json`` (the subjects' parameters).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import tyro
+from tqdm import tqdm
+
+from datagen.camera import Camera, render_camera
+from datagen.default_faces import FaceGenerator, skin_maps
+from datagen.skin_spectral import ita_class
+from datagen.tonemap import camera_encode
+from datagen.uv_bake import BakeSettings, UVBaker
+from datagen.uv_raster import rasterize_uv
+from envmaps.image_io import atomic_path, linear_to_srgb
+from envmaps.io import EnvmapError, read_envmap
+from envmaps.latlong import normalise_exposure
+
+__all__ = ["PreviewFacesConfig", "main"]
+
+DEFAULT_ENVMAP = Path(__file__).resolve().parents[1] / "envmaps" / "studio_3point.exr"
+
+
+@dataclass
+class PreviewFacesConfig:
+    out: Path = Path("out/faces")
+    """Output folder."""
+    n: int = 6
+    """Subjects to generate."""
+    seed: int = 0
+    res: int = 256
+    """UV size of the maps."""
+    envmap: Path = DEFAULT_ENVMAP
+    """Environment map of the renders."""
+    spp: int = 64
+
+
+def _camera(res: int) -> Camera:
+    return Camera.look_at((0.22, 0.05, 0.5), (0.0, -0.02, 0.0), fov_x_deg=28, width=res,
+                          height=res)  # fmt: skip
+
+
+def _sheet(rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    titles = ("diffuse albedo", "specular albedo", "normals", "UV bake", "render")
+    fig, axes = plt.subplots(len(rows), 5, figsize=(10, 2.1 * len(rows)), squeeze=False)
+    for r, row in enumerate(rows):
+        for c, key in enumerate(("ad", "as", "n", "bake", "render")):
+            ax = axes[r, c]
+            image = row[key]
+            ax.imshow(image, cmap="gray" if image.ndim == 2 else None, vmin=0, vmax=1)
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if r == 0:
+                ax.set_title(titles[c], fontsize=9)
+        axes[r, 0].set_ylabel(f"{row['name']}\nITA {row['ita']:.0f}°\n{row['class']}", fontsize=8)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
+    plt.close(fig)
+
+
+def run(cfg: PreviewFacesConfig) -> Path:
+    if cfg.n < 1 or cfg.res < 8 or cfg.spp < 1:
+        raise ValueError("--n and --spp must be positive and --res at least 8")
+    env = normalise_exposure(read_envmap(cfg.envmap))
+    generator = FaceGenerator(cfg.res)
+    rng = np.random.default_rng(cfg.seed)
+    rows, records, baker = [], [], None
+    for i in tqdm(range(cfg.n), desc="faces", unit="face"):
+        face = generator.generate(rng, name=f"face_{i:02d}")
+        s, maps = face.subject, skin_maps(face.subject)
+        raster = rasterize_uv(s.mesh, cfg.res)
+        if baker is None:
+            baker = UVBaker(s.mesh, maps, env, raster=raster)
+        else:
+            baker.set_subject(s.mesh, maps, raster)
+        bake = baker.bake(BakeSettings(spp=cfg.spp, seed=i))
+        shown = camera_encode(bake)
+        render = render_camera(s.mesh, maps, env, _camera(cfg.res), spp=cfg.spp, seed=i)
+        rows.append({
+            "name": s.name, "ita": face.reflectance.ita, "class": ita_class(face.reflectance.ita),
+            "ad": linear_to_srgb(s.diffuse_albedo), "as": s.specular_albedo[..., 0],
+            "n": (s.normals + 1) / 2, "bake": shown, "render": camera_encode(render.image),
+        })  # fmt: skip
+        records.append({"name": s.name, "ita": face.reflectance.ita,
+                        "reflectance": face.reflectance.params.to_dict()})  # fmt: skip
+    _sheet(rows, cfg.out / "faces.png")
+    with atomic_path(cfg.out / "faces.json") as tmp:
+        tmp.write_text(json.dumps(records, indent=1))
+    return cfg.out / "faces.png"
+
+
+def main(argv: list[str] | None = None) -> int:
+    cfg = tyro.cli(PreviewFacesConfig, args=argv, description=__doc__.splitlines()[0])
+    try:
+        path = run(cfg)
+    except (EnvmapError, ValueError) as err:
+        print(f"datagen.preview_faces: error: {err}", file=sys.stderr)
+        return 2
+    print(f"datagen.preview_faces: {cfg.n} faces -> {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
