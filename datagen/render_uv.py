@@ -337,9 +337,12 @@ def _make_subject(cfg: RenderUVConfig, index: int, name: str, folders: dict[str,
     ita_before = float(ita_degrees(subject.diffuse_albedo, face_mask))
     ita_after = ita_before
     if augment:
-        match = match_skin_tone(subject.diffuse_albedo, face_mask, target)
+        # Re-tone all of the head's skin (every covered texel), not only the face region:
+        # the albedo map is learnt over the whole layout, and a seam at the face-mask edge
+        # would be learnt with it.
+        match = match_skin_tone(subject.diffuse_albedo, raster.covered, target)
         subject.diffuse_albedo = np.clip(match.albedo, 0.0, 1.0).astype(np.float32)
-        ita_before, ita_after = float(match.ita_before), float(match.ita_after)
+        ita_after = float(ita_degrees(subject.diffuse_albedo, face_mask))
     record.update(
         augmented=augment,
         target_tone=[float(target.melanin), float(target.haemoglobin)] if augment else None,
