@@ -67,11 +67,11 @@ def camera_for(mesh: MeshData, n_texels: int) -> Camera:
     eye = centre + np.array([0.0, 0.0, 3.0 * size])
     probe = Camera.look_at(tuple(eye), tuple(centre), fov_x_deg=25.0, width=128, height=128)
     mi = load_mitsuba()
-    from datagen.camera import _buffers
+    from datagen.camera import ray_buffers
     from datagen.scene import mitsuba_mesh
 
     scene = mi.load_dict({"type": "scene", "m": mitsuba_mesh(mi, mesh), "s": probe.sensor(1)})
-    covered = (_buffers(mi, scene, probe)[0] >= 0).mean()
+    covered = (ray_buffers(mi, scene, probe)[0] >= 0).mean()
     side = round(np.sqrt(n_texels / max(covered, 1e-6)))
     return Camera.look_at(tuple(eye), tuple(centre), fov_x_deg=25.0, width=side, height=side)
 

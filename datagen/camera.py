@@ -18,11 +18,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from datagen.mesh import MeshData
-from datagen.uv_bake import SkinMaps, _check_inputs, build_face_scene
+from datagen.scene import SKIN_ROUGHNESS
+from datagen.uv_bake import SkinMaps, build_face_scene, check_inputs
 from datagen.uv_raster import rasterize_uv
 from mitsuba_backend import load_mitsuba
 
-__all__ = ["Camera", "CameraRender", "render_camera"]
+__all__ = ["Camera", "CameraRender", "ray_buffers", "render_camera"]
 
 
 @dataclass
@@ -124,9 +125,7 @@ def render_camera(
     seed: int = 0,
 ) -> CameraRender:
     """Render the face scene through ``camera`` with Mitsuba's path tracer, plus buffers."""
-    from datagen.scene import SKIN_ROUGHNESS
-
-    _check_inputs(mesh, maps, envmap, exposure)
+    check_inputs(mesh, maps, envmap, exposure)
     mi = load_mitsuba()
     raster = rasterize_uv(mesh, maps.shape)
     scene = build_face_scene(
@@ -142,11 +141,12 @@ def render_camera(
         camera.sensor(spp),
     )
     image = np.asarray(mi.render(scene, spp=spp, seed=seed), dtype=np.float32)[..., :3]
-    triangle, uv, depth = _buffers(mi, scene, camera)
+    triangle, uv, depth = ray_buffers(mi, scene, camera)
     return CameraRender(image, triangle, uv, depth)
 
 
-def _buffers(mi, scene, camera: Camera):
+def ray_buffers(mi, scene, camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(triangle, uv, depth) of one ray per pixel centre of the scene's sensor (see module)."""
     import drjit as dr
 
     w, h = camera.width, camera.height

@@ -42,6 +42,8 @@ __all__ = [
     "RenderInputError",
     "SkinMaps",
     "UVBaker",
+    "build_face_scene",
+    "check_inputs",
     "dilate_to_uncovered",
     "render_uv",
     "to_mitsuba_tangent_space",
@@ -178,7 +180,7 @@ def _check_lighting(envmap: np.ndarray, exposure: float) -> None:
         raise RenderInputError(f"exposure must be a positive finite factor, got {exposure}")
 
 
-def _check_inputs(mesh: MeshData, maps: SkinMaps, envmap: np.ndarray, exposure: float) -> None:
+def check_inputs(mesh: MeshData, maps: SkinMaps, envmap: np.ndarray, exposure: float) -> None:
     _check_subject(mesh, maps)
     _check_lighting(envmap, exposure)
 
@@ -194,7 +196,8 @@ def _scene_textures(maps: SkinMaps, raster: UVRaster) -> dict[str, np.ndarray]:
     }
 
 
-def _uses_normalmap(maps: SkinMaps, raster: UVRaster) -> bool:
+def _uses_normalmap(maps: SkinMaps) -> bool:
+    """False for flat maps (all (0, 0, 1)): the scene then skips the normal-map adapter."""
     n = maps.normals
     return not (np.allclose(n[..., :2], 0.0) and np.allclose(n[..., 2], 1.0))
 
@@ -210,7 +213,7 @@ def _texture_keys(normalmap: bool, textures: dict[str, np.ndarray]) -> dict[str,
     return keys
 
 
-def _flat(mi, params, key: str, value: np.ndarray):
+def _flat(params, key: str, value: np.ndarray):
     return type(params[key])(np.ascontiguousarray(value, np.float32).ravel())
 
 
@@ -228,7 +231,7 @@ def build_face_scene(
 ):
     """Load the Mitsuba scene of a face; shared by the UV and the camera renderer."""
     textures = _scene_textures(maps, raster)
-    normals = textures["normals"] if _uses_normalmap(maps, raster) else None
+    normals = textures["normals"] if _uses_normalmap(maps) else None
     bsdf = skin_bsdf(mi, textures["diffuse"], textures["specular"], normals, roughness)
     shape = mitsuba_mesh(mi, mesh, bsdf)
     emitter = envmap_emitter(mi, envmap, rotation_deg, exposure)
@@ -300,7 +303,7 @@ class UVBaker:
             and np.array_equal(mesh.faces, self.mesh.faces)
             and len(mesh.vertices) == len(self.mesh.vertices)
             and maps.shape == self.maps.shape
-            and _uses_normalmap(maps, raster) == self._normalmap
+            and _uses_normalmap(maps) == self._normalmap
         )
         self.mesh, self.maps, self.raster = mesh, maps, raster
         if not same:
@@ -308,11 +311,10 @@ class UVBaker:
             return
         params = self.params
         textures = _scene_textures(maps, raster)
-        params["face.vertex_positions"] = _flat(self.mi, params, "face.vertex_positions",
-                                                mesh.vertices)  # fmt: skip
-        params["face.vertex_normals"] = _flat(self.mi, params, "face.vertex_normals", mesh.normals)
+        params["face.vertex_positions"] = _flat(params, "face.vertex_positions", mesh.vertices)
+        params["face.vertex_normals"] = _flat(params, "face.vertex_normals", mesh.normals)
         uv = np.stack([mesh.uv[:, 0], 1.0 - mesh.uv[:, 1]], -1)
-        params["face.vertex_texcoords"] = _flat(self.mi, params, "face.vertex_texcoords", uv)
+        params["face.vertex_texcoords"] = _flat(params, "face.vertex_texcoords", uv)
         for key, value in _texture_keys(self._normalmap, textures).items():
             params[key] = self.mi.TensorXf(np.ascontiguousarray(value, np.float32))
         params.update()
@@ -348,7 +350,7 @@ class UVBaker:
         )  # fmt: skip
         self.params = self.mi.traverse(self.scene)
         self._env_shape = np.shape(envmap)
-        self._normalmap = _uses_normalmap(self.maps, self.raster)
+        self._normalmap = _uses_normalmap(self.maps)
 
     def bake(self, settings: BakeSettings | None = None) -> np.ndarray:
         """Outgoing radiance of every face-region texel: (H, W, 3) linear float32, 0 elsewhere."""
