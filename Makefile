@@ -37,6 +37,7 @@ test-slow: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/bench_bake.py
 	$(PY) benchmarks/bench_render_uv.py
+	$(PY) benchmarks/bench_samplers.py
 
 envmaps: $(STAMP)
 	$(PY) -m envmaps.generate --out envmaps

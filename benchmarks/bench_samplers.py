@@ -1,0 +1,168 @@
+"""Cost of one completion per inpainting algorithm, and of one MCG step over one DDIM step.
+
+On one model (``--checkpoint``, else the compact default checkpoint if trained, else an
+untrained model of ``--preset``: the weights do not change the cost), with the same start
+noise and the same constraint (a synthetic partial texture, the left 60 % of the UV layout
+known), each algorithm completes one texture at the paper's sampler settings (T = 1000
+levels; MCG+DDIM N = 200; RePaint jump_length 10, jump_n_sample 10). Reported: wall time,
+model calls (counted by the harness) and seconds per call.
+
+The step ratio times the same UNet in MCG+DDIM steps (forward plus the gradient with respect
+to z_t) and in plain DDIM steps (forward only), ``--ratio-steps`` of each, alternated over
+``--repeats`` rounds; the median of the per-round ratios is reported (the machine may be
+shared). The paper's Table 3 implies MCG / Score-SDE = 60 s / 17 s = 3.5 on an RTX 2080 Ti.
+
+With a CUDA GPU, the paper preset (512 px, 64 x 64 x 12 latents) is timed too: MCG+DDIM with
+200 steps (the paper: 12 s on an RTX 2080 Ti), with the card's name.
+
+    python benchmarks/bench_samplers.py                  # compact preset, this CPU
+    python benchmarks/bench_samplers.py --quick          # a tenth of the steps, to try it
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from pathlib import Path
+
+import torch
+
+from relightify.denoiser import CountingDenoiser, EpsDenoiser
+from relightify.inpaint import INPAINTING, algorithm
+from relightify.inpaint.latent_constraint import encode_partial
+from relightify.model import DEFAULT_CHECKPOINT, LatentModel
+
+
+def paper_params(quick: bool) -> dict:
+    """The paper's sampler settings (a tenth of the steps with quick)."""
+    scale = 10 if quick else 1
+    return {
+        "score_sde": algorithm("score_sde").Params(num_steps=1000 // scale),
+        "repaint": algorithm("repaint").Params(num_steps=1000 // scale),
+        "mcg": algorithm("mcg").Params(num_steps=1000 // scale),
+        "mcg_ddim": algorithm("mcg_ddim").Params(num_steps=200 // scale),
+    }
+
+
+def load(preset: str, checkpoint: Path | None, device: torch.device) -> tuple[LatentModel, str]:
+    path = checkpoint or (DEFAULT_CHECKPOINT if preset == "compact" else None)
+    if path is not None and Path(path).exists():
+        return LatentModel.from_checkpoint(path).to(device), str(path)
+    return LatentModel.random(preset).to(device), f"untrained {preset} model"
+
+
+def problem(model: LatentModel, device: torch.device):
+    """A partial texture with the left 60 % of the layout known, encoded."""
+    g = torch.Generator().manual_seed(0)
+    res = model.res
+    maps = torch.rand(1, 10, res, res, generator=g) * 2 - 1
+    known = torch.zeros(1, 1, res, res)
+    known[..., : int(0.6 * res)] = 1.0
+    return encode_partial(model, maps.to(device), {"texture": known.to(device)})
+
+
+def sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+
+
+def time_run(model, name: str, params, constraint, device, seed: int = 0) -> tuple[float, int]:
+    """(seconds, model calls) of one completion."""
+    den = CountingDenoiser(EpsDenoiser(model.unet_eps, model.schedule))
+    g = torch.Generator(device=device).manual_seed(seed)
+    z_T = torch.randn(1, *model.latent_shape, generator=g, device=device)
+    sync(device)
+    t0 = time.perf_counter()
+    algorithm(name).sample(den, z_T, model.schedule, constraint, params, generator=g)
+    sync(device)
+    return time.perf_counter() - t0, den.calls
+
+
+def step_ratio(model, constraint, device, steps: int, repeats: int) -> dict:
+    """Median over rounds of (time of `steps` MCG+DDIM steps) / (time of `steps` DDIM steps)."""
+    mcg = algorithm("mcg_ddim").Params(num_steps=steps)
+    ddim = algorithm("ddim").Params(num_steps=steps)
+    time_run(model, "mcg_ddim", algorithm("mcg_ddim").Params(num_steps=2), constraint, device)
+    rounds = []
+    for r in range(repeats):
+        t_mcg, _ = time_run(model, "mcg_ddim", mcg, constraint, device, seed=r)
+        t_ddim, _ = time_run(model, "ddim", ddim, None, device, seed=r)
+        rounds.append((t_mcg / steps, t_ddim / steps))
+    ratios = [a / b for a, b in rounds]
+    return {
+        "mcg_step_s": statistics.median(a for a, _ in rounds),
+        "ddim_step_s": statistics.median(b for _, b in rounds),
+        "ratio": statistics.median(ratios),
+        "ratios": ratios,
+    }
+
+
+def gpu_paper_preset() -> dict | None:
+    if not torch.cuda.is_available():
+        return None
+    device = torch.device("cuda")
+    model = LatentModel.random("paper").to(device)
+    constraint = problem(model, device)
+    params = algorithm("mcg_ddim").Params(num_steps=200)
+    time_run(model, "mcg_ddim", algorithm("mcg_ddim").Params(num_steps=3), constraint, device)
+    seconds, calls = time_run(model, "mcg_ddim", params, constraint, device)
+    return {"card": torch.cuda.get_device_name(0), "mcg_ddim_200_s": seconds, "calls": calls}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--preset", default="compact", choices=["tiny", "compact", "paper"])
+    ap.add_argument("--checkpoint", type=Path, default=None)
+    ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
+    ap.add_argument("--ratio-steps", type=int, default=100)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--ratio-only", action="store_true", help="only the MCG / DDIM step ratio")
+    ap.add_argument("--quick", action="store_true", help="a tenth of the sampler steps")
+    ap.add_argument("--json", type=Path, default=None, help="also write the figures here")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    device = torch.device("cpu")
+    model, source = load(args.preset, args.checkpoint, device)
+    constraint = problem(model, device)
+    print(f"# {source}: maps {model.res} px, latents {model.latent_shape}, T ="
+          f" {model.schedule.num_steps}; CPU, {args.threads} thread(s)\n")  # fmt: skip
+    time_run(model, "mcg_ddim", algorithm("mcg_ddim").Params(num_steps=2), constraint, device)
+    rows = {}
+    if not args.ratio_only:
+        print("| algorithm | settings | wall time (s) | model calls | s per call |")
+        print("|---|---|---|---|---|")
+    for name, params in () if args.ratio_only else paper_params(args.quick).items():
+        seconds, calls = time_run(model, name, params, constraint, device)
+        rows[name] = {"seconds": seconds, "calls": calls, "params": vars(params)}
+        settings = ", ".join(f"{k}={v}" for k, v in vars(params).items())
+        print(f"| {name} | {settings} | {seconds:.1f} | {calls} | {seconds / calls:.4f} |")
+    ratio = step_ratio(model, constraint, device, args.ratio_steps, args.repeats)
+    print(
+        f"\nMCG step / DDIM step (same UNet, {args.ratio_steps} steps x {args.repeats} rounds):"
+        f" {ratio['ratio']:.2f} (median; rounds {', '.join(f'{r:.2f}' for r in ratio['ratios'])});"
+        f" MCG step {ratio['mcg_step_s'] * 1e3:.1f} ms, DDIM step {ratio['ddim_step_s'] * 1e3:.1f}"
+        " ms. Goal: at most 2.0."
+    )
+    per_call = {k: v["seconds"] / v["calls"] for k, v in rows.items()}
+    if rows:
+        print(
+            f"MCG / Score-SDE per completion:"
+            f" {rows['mcg']['seconds'] / rows['score_sde']['seconds']:.2f} (per call"
+            f" {per_call['mcg'] / per_call['score_sde']:.2f}); paper Table 3: 60 / 17 = 3.5."
+        )
+    gpu = gpu_paper_preset()
+    if gpu is None:
+        print("No CUDA GPU here: the paper preset (MCG+DDIM, 200 steps; paper: 12 s on an RTX"
+              " 2080 Ti) was not timed.")  # fmt: skip
+    else:
+        print(f"Paper preset on {gpu['card']}: MCG+DDIM, 200 steps, {gpu['mcg_ddim_200_s']:.1f} s.")
+    if args.json:
+        record = {"model": source, "threads": args.threads, "algorithms": rows, "step_ratio": ratio,
+                  "gpu": gpu, "inpainting": list(INPAINTING)}  # fmt: skip
+        args.json.write_text(json.dumps(record, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,257 @@
+"""The steps the samplers share, one copy of each (private to ``relightify.inpaint``).
+
+Code name -> paper symbol (Relightify Eq. 9a-9f; DDPM: Ho et al. 2020; DDIM: Song et al. 2021):
+
+    z, z_t          z_t, the latent at level t (all 12 channels: T, Ad, As, N)
+    t, s            the current level and the next, less noisy one (s < t); s = -1 is clean
+    a_t, a_s        alpha_bar_t, alpha_bar_s
+    eps, z0_hat     eps_theta(z_t, t) and hat z_0 (Eq. 9c; DDPM Eq. 15)
+    known, M        z_{T_0} and the known mask m, spread over the observed channels
+    z_unknown       z_{t-1}^unknown (Eq. 9a), the reverse step before the known part is pasted
+    sq              L = ||(z_{T_0} - hat z_{T_0}) . m||^2 per sample (Eq. 9d)
+    step_size       alpha of Eq. 9e-9f
+
+Levels come as a descending list ``[t_{N-1}, ..., t_0, -1]``: all T levels, or a strided
+subset for fewer steps. A step between non-adjacent levels uses the betas of the strided chain,
+``1 - a_t / a_s`` (Nichol and Dhariwal 2021, Sec. 4), so that one function serves both.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+
+from relightify.denoiser import Denoiser
+from relightify.inpaint.constraint import Constraint
+from relightify.schedule import NoiseSchedule, ddim_timesteps
+
+Callback = Callable[[dict], None]
+Norm = Literal["l2", "squared"]
+
+
+def levels(schedule: NoiseSchedule, num_steps: int | None) -> list[int]:
+    """The descending levels a sampler visits, ending with -1: all T when num_steps is None or
+    T, else LDM's uniform DDIM sub-sequence (for T = 1000, N = 200: 996, 991, ..., 1, -1)."""
+    T = schedule.num_steps
+    grid = range(T) if num_steps in (None, T) else ddim_timesteps(T, num_steps)
+    return [int(t) for t in reversed(grid)] + [-1]
+
+
+def active(constraint: Constraint | None, z: torch.Tensor) -> Constraint | None:
+    """The constraint if it observes anything (checked against z), else None."""
+    if constraint is None or constraint.is_empty:
+        return None
+    constraint.check_against(z)
+    return constraint
+
+
+def require_unconditional(constraint: Constraint | None, name: str) -> None:
+    if constraint is not None and not constraint.is_empty:
+        raise ValueError(
+            f"{name} samples the prior and takes no constraint; for inpainting use mcg, mcg_ddim,"
+            " score_sde or repaint"
+        )
+
+
+def check_num_steps(num_steps: int | None) -> None:
+    if num_steps is not None and num_steps < 1:
+        raise ValueError(f"num_steps must be positive or None (all levels), got {num_steps}")
+
+
+def check_gradient_params(step_size: float, norm: str) -> None:
+    if norm not in ("l2", "squared"):
+        raise ValueError(f"norm must be 'l2' or 'squared', got {norm!r}")
+    if not step_size >= 0:
+        raise ValueError(f"step_size must be >= 0, got {step_size}")
+
+
+def check_eta(eta: float) -> None:
+    if not eta >= 0:
+        raise ValueError(f"eta must be >= 0, got {eta}")
+
+
+def _noise(z: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+    return torch.randn(z.shape, generator=generator, dtype=z.dtype, device=z.device)
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """One model call: eps, z0_hat (B, ...); grad = dL/dz_t (B, ...) for MCG, else None;
+    residual = ||(z_{T_0} - hat z_{T_0}) . m|| (B,) when constrained, else None."""
+
+    eps: torch.Tensor
+    z0_hat: torch.Tensor
+    residual: torch.Tensor | None = None
+    grad: torch.Tensor | None = None
+
+
+def _squared_residual(constraint: Constraint, z0_hat: torch.Tensor) -> torch.Tensor:
+    """Eq. 9d per sample: sum over the observed entries of (z_{T_0} - hat z_0)^2, (B,)."""
+    r = (constraint.known - z0_hat) * constraint.known_mask
+    return r.pow(2).flatten(1).sum(1)
+
+
+def predict(
+    denoiser: Denoiser, z_t: torch.Tensor, t: int, constraint: Constraint | None
+) -> Prediction:
+    """A model call without autograd (Eq. 9c); the residual is logged when constrained."""
+    with torch.no_grad():
+        eps, z0_hat = denoiser(z_t, t)
+        residual = None if constraint is None else _squared_residual(constraint, z0_hat).sqrt()
+    return Prediction(eps, z0_hat, residual)
+
+
+def predict_with_gradient(
+    denoiser: Denoiser, z_t: torch.Tensor, t: int, constraint: Constraint, norm: Norm
+) -> Prediction:
+    """Eq. 9c-9d and the manifold-constraint gradient dL/dz_t (Chung et al. 2022, "MCG", Sec. 3).
+
+    ``norm="squared"`` differentiates L = ||r||^2 (Eq. 9d as printed); ``norm="l2"``
+    differentiates ||r||, as the official MCG and DPS code do: the same direction with
+    ``1 / (2 ||r||)`` folded into the step. Samples are independent, so the gradient of the
+    batch sum gives every sample its own gradient. Only z_t is differentiated, so the
+    backward pass skips the weights' gradients.
+    """
+    with torch.enable_grad():
+        z = z_t.detach().requires_grad_(True)
+        eps, z0_hat = denoiser(z, t)
+        sq = _squared_residual(constraint, z0_hat)
+        # The floor keeps d||r|| finite (and zero) where r = 0, e.g. a fully matched sample.
+        loss = sq if norm == "squared" else sq.clamp_min(torch.finfo(sq.dtype).tiny).sqrt()
+        (grad,) = torch.autograd.grad(loss.sum(), z)
+    return Prediction(eps.detach(), z0_hat.detach(), sq.detach().sqrt(), grad)
+
+
+def ddpm_step(
+    schedule: NoiseSchedule,
+    z_t: torch.Tensor,
+    t: int,
+    s: int,
+    eps: torch.Tensor,
+    generator: torch.Generator,
+) -> torch.Tensor:
+    """Ancestral reverse step z_t -> z_s ~ N(mu_theta, sigma^2 I) (Eq. 9a).
+
+    mu_theta = (z_t - beta / sqrt(1 - a_t) eps) / sqrt(alpha) (DDPM Eq. 11, Relightify Eq. 5)
+    with alpha = a_t / a_s, beta = 1 - alpha; sigma^2 = beta (1 - a_s) / (1 - a_t), the
+    posterior variance (DDPM Eq. 7; LDM's "fixed small" choice), zero on the last step.
+    """
+    a_t, a_s = schedule.alpha_bar(t, z_t), schedule.alpha_bar(s, z_t)
+    alpha = a_t / a_s
+    beta = 1.0 - alpha
+    mean = (z_t - beta / (1.0 - a_t).sqrt() * eps) / alpha.sqrt()
+    if s < 0:
+        return mean
+    var = beta * (1.0 - a_s) / (1.0 - a_t)
+    return mean + var.sqrt() * _noise(z_t, generator)
+
+
+def ddim_step(
+    schedule: NoiseSchedule,
+    z_t: torch.Tensor,
+    t: int,
+    s: int,
+    eps: torch.Tensor,
+    z0_hat: torch.Tensor,
+    eta: float,
+    generator: torch.Generator,
+) -> torch.Tensor:
+    """DDIM step z_t -> z_s (DDIM Eq. 12): sqrt(a_s) z0_hat + sqrt(1 - a_s - sigma^2) eps
+    + sigma noise, with sigma = eta sqrt((1 - a_s) / (1 - a_t)) sqrt(1 - a_t / a_s) (Eq. 16).
+    eta = 0 is deterministic; eta = 1 is the ancestral step in another form."""
+    a_t, a_s = schedule.alpha_bar(t, z_t), schedule.alpha_bar(s, z_t)
+    sigma = eta * ((1.0 - a_s) / (1.0 - a_t) * (1.0 - a_t / a_s)).sqrt()
+    z_s = a_s.sqrt() * z0_hat + (1.0 - a_s - sigma**2).clamp_min(0.0).sqrt() * eps
+    if eta == 0 or s < 0:
+        return z_s
+    return z_s + sigma * _noise(z_t, generator)
+
+
+def paste_known(
+    schedule: NoiseSchedule,
+    z: torch.Tensor,
+    s: int,
+    constraint: Constraint | None,
+    generator: torch.Generator,
+) -> torch.Tensor:
+    """Eq. 9b and the first term of Eq. 9e: M . z^known_s + (1 - M) . z, with the known
+    latent forward-diffused to level s, z^known_s ~ N(sqrt(a_s) z_{T_0}, (1 - a_s) I)."""
+    if constraint is None:
+        return z
+    known = constraint.known.expand_as(z)
+    known_s = known if s < 0 else schedule.q_sample(known, s, _noise(z, generator))
+    m = constraint.known_mask
+    return m * known_s + (1.0 - m) * z
+
+
+def renoise(
+    schedule: NoiseSchedule, z_s: torch.Tensor, s: int, t: int, generator: torch.Generator
+) -> torch.Tensor:
+    """Forward jump z_s -> z_t (t > s): q(z_t | z_s) = N(sqrt(a_t / a_s) z_s, (1 - a_t / a_s) I),
+    the composition of DDPM Eq. 2 steps (RePaint, Algorithm 1 line 10)."""
+    ratio = schedule.alpha_bar(t, z_s) / schedule.alpha_bar(s, z_s)
+    return ratio.sqrt() * z_s + (1.0 - ratio).sqrt() * _noise(z_s, generator)
+
+
+def replacement_step(
+    schedule: NoiseSchedule,
+    denoiser: Denoiser,
+    z_t: torch.Tensor,
+    t: int,
+    s: int,
+    constraint: Constraint | None,
+    generator: torch.Generator,
+) -> tuple[torch.Tensor, Prediction]:
+    """Score-SDE-style step (Eq. 9 without the gradient term): ancestral reverse step of all
+    channels (Eq. 9a), then the known part pasted at level s (Eq. 9b, 9e). Without a
+    constraint this is the plain DDPM step."""
+    pred = predict(denoiser, z_t, t, constraint)
+    z_unknown = ddpm_step(schedule, z_t, t, s, pred.eps, generator)
+    return paste_known(schedule, z_unknown, s, constraint, generator), pred
+
+
+Reverse = Callable[[torch.Tensor, int, int, Prediction], torch.Tensor]
+"""(z_t, t, s, prediction) -> z_s^unknown: the reverse step an MCG variant is built on."""
+
+
+def mcg_step(
+    schedule: NoiseSchedule,
+    denoiser: Denoiser,
+    reverse: Reverse,
+    z_t: torch.Tensor,
+    t: int,
+    s: int,
+    constraint: Constraint | None,
+    step_size: float,
+    norm: Norm,
+    generator: torch.Generator,
+) -> tuple[torch.Tensor, Prediction, dict]:
+    """One MCG step z_t -> z_s, Eq. 9a-9f, and the figures to report (residual and effective
+    alpha). The last line is Eq. 9e and 9f at once: (1 - M) covers the unknown texture and
+    every unobserved channel (the reflectance maps). Without a constraint: the plain reverse
+    step, no gradient."""
+    if constraint is None:
+        pred = predict(denoiser, z_t, t, None)
+        return reverse(z_t, t, s, pred), pred, {}
+    pred = predict_with_gradient(denoiser, z_t, t, constraint, norm)  # Eq. 9c, 9d
+    z_unknown = reverse(z_t, t, s, pred)  # Eq. 9a
+    z_s = paste_known(schedule, z_unknown - step_size * pred.grad, s, constraint, generator)
+    info = {"residual": pred.residual, "step_size": effective_step(pred, step_size, norm)}
+    return z_s, pred, info
+
+
+def effective_step(pred: Prediction, step_size: float, norm: Norm) -> torch.Tensor:
+    """The alpha of Eq. 9e that the step amounts to for the squared loss, (B,): step_size for
+    norm="squared", step_size / (2 ||r||) for norm="l2"."""
+    if norm == "squared":
+        return torch.full_like(pred.residual, step_size)
+    return step_size / (2.0 * pred.residual.clamp_min(torch.finfo(pred.residual.dtype).tiny))
+
+
+def report(callback: Callback | None, **info) -> None:
+    """Hand one step's figures to the callback (the samplers never print or write)."""
+    if callback is not None:
+        callback(info)

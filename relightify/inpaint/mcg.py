@@ -1,0 +1,109 @@
+"""MCG inpainting as Relightify's Eq. 9 (after Chung et al. 2022, "Improving Diffusion Models
+for Inverse Problems using Manifold Constraints"), with channel-wise inpainting: every step is
+an ancestral reverse step of all channels, the known texture latent forward-diffused to the
+new level and pasted through the known mask, and the gradient of the known-region residual of
+z0_hat (predicted from z_t) subtracted from the unknown texture and from every reflectance
+channel (every entry the constraint does not observe).
+
+Code name -> paper symbol (Relightify Eq. 9):
+
+    z_T             z_T ~ N(0, I), the start noise (given by the harness)
+    t, s            t and t - 1 (or the next level of a strided chain)
+    z_unknown       z_{t-1}^unknown ~ N(mu_theta(z_t, t), Sigma_theta) (Eq. 9a)
+    pred.z0_hat     hat z_0 = (z_t - sqrt(1 - alpha_bar_t) eps_theta) / sqrt(alpha_bar_t) (9c)
+    pred.residual   ||(z_{T_0} - hat z_{T_0}) . m||, so L = residual^2 (Eq. 9d)
+    pred.grad       dL/dz_t (norm="squared") or d sqrt(L)/dz_t (norm="l2")
+    step_size       alpha (Eq. 9e, 9f)
+    z               m . z_{T_{t-1}}^known + (1 - m) . (z_{t-1}^unknown - alpha grad) (9b, 9e, 9f)
+
+Step-size convention. Eq. 9 differentiates the squared norm with a constant alpha. The
+official MCG code (and DPS) differentiate the non-squared norm ||r|| with step 1.0, which is
+the squared loss with alpha = step / (2 ||r||): the step no longer scales with the residual.
+Both are here; the default is the official one (norm="l2", step_size=1.0), since Eq. 9 gives
+no value of alpha and the squared form's useful alpha depends on the latent scale and the size
+of the known region. The callback reports the residual and the effective alpha every step.
+A constant alpha accumulates over the steps: on the Gaussian exactness test the best alpha
+(squared norm) is about 4 / N, and MCG is then close to exact (KL 0.003 at N = 200, 0.0015
+at 1000), while alpha 5x too large or too small is far off; scale alpha with 1 / N when N
+changes. z0_hat is not clamped (latents are not bounded to [-1, 1]); every step is detached,
+so memory does not grow with the number of steps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from itertools import pairwise
+
+import torch
+
+from relightify.denoiser import Denoiser
+from relightify.inpaint import _steps
+from relightify.inpaint.constraint import Constraint
+from relightify.schedule import NoiseSchedule
+
+__all__ = ["Params", "sample"]
+
+
+@dataclass(frozen=True)
+class Params:
+    num_steps: int | None = None
+    """Reverse steps; None: every level of the schedule (T, the paper's MCG)."""
+    step_size: float = 1.0
+    """alpha of Eq. 9e-9f (for norm="l2": the step along the normalised gradient)."""
+    norm: _steps.Norm = "l2"
+    """"l2": differentiate ||r|| (official MCG/DPS code); "squared": ||r||^2 (Eq. 9d)."""
+
+    def __post_init__(self) -> None:
+        _steps.check_num_steps(self.num_steps)
+        _steps.check_gradient_params(self.step_size, self.norm)
+
+    def model_calls(self, schedule: NoiseSchedule) -> int:
+        return self.num_steps or schedule.num_steps
+
+
+def sample(
+    denoiser: Denoiser,
+    z_T: torch.Tensor,
+    schedule: NoiseSchedule,
+    constraint: Constraint | None,
+    params: Params | None = None,
+    *,
+    generator: torch.Generator,
+    callback: _steps.Callback | None = None,
+) -> torch.Tensor:
+    """z_T (B, C, ...) start noise -> z0 (B, C, ...) with the observed entries equal to
+    constraint.known. callback gets {step, num_steps, t, t_next, z, z0_hat, residual (B,),
+    step_size (B,): the effective alpha for the squared loss} after each step. Without a
+    constraint this is ancestral DDPM sampling."""
+    params = params or Params()
+    constraint = _steps.active(constraint, z_T)
+    lv = _steps.levels(schedule, params.num_steps)
+    z = z_T
+
+    def reverse(z_t: torch.Tensor, t: int, s: int, pred: _steps.Prediction) -> torch.Tensor:
+        return _steps.ddpm_step(schedule, z_t, t, s, pred.eps, generator)
+
+    for i, (t, s) in enumerate(pairwise(lv)):
+        z, pred, info = _steps.mcg_step(
+            schedule,
+            denoiser,
+            reverse,
+            z,
+            t,
+            s,
+            constraint,
+            params.step_size,
+            params.norm,
+            generator,
+        )
+        _steps.report(
+            callback,
+            step=i,
+            num_steps=len(lv) - 1,
+            t=t,
+            t_next=s,
+            z=z,
+            z0_hat=pred.z0_hat,
+            **info,
+        )
+    return z

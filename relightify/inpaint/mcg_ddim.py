@@ -1,0 +1,102 @@
+"""MCG with DDIM steps (Relightify, Sec. 3.3 "Note on inpainting algorithm" and Sec. 4.6: N = 200
+of the T = 1000 levels, "roughly 12 seconds" on an RTX 2080 Ti): Eq. 9 with the ancestral
+reverse step (Eq. 9a) replaced by a DDIM step between the levels of a sub-sequence.
+
+Code name -> paper symbol (Relightify Eq. 9; DDIM: Song, Meng and Ermon 2021):
+
+    z_T             z_T ~ N(0, I), the start noise (given by the harness)
+    t, s            tau_i and tau_{i-1} of the DDIM sub-sequence (DDIM Sec. 4.2)
+    z_unknown       the DDIM step from z_t (DDIM Eq. 12, sigma of Eq. 16 with eta), for Eq. 9a
+    pred.z0_hat     hat z_0 (Eq. 9c), also DDIM's "predicted x_0"
+    pred.residual   ||(z_{T_0} - hat z_{T_0}) . m|| (Eq. 9d: L = residual^2)
+    step_size       alpha (Eq. 9e, 9f), applied once per DDIM step
+    z               m . z_{T_s}^known + (1 - m) . (z_s^unknown - alpha grad) (9b, 9e, 9f)
+
+The step-size convention is the one of ``relightify.inpaint.mcg`` (default: the non-squared
+norm with step 1.0, as the official MCG code); see there. With deterministic steps (eta = 0)
+the best constant alpha on the Gaussian exactness test is about 1.7 / N (squared norm), with
+eta = 1 (where this is strided MCG) about 4 / N. The known latent is pasted forward-diffused
+with fresh noise at every level, as in Eq. 9b, whatever eta is.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from itertools import pairwise
+
+import torch
+
+from relightify.denoiser import Denoiser
+from relightify.inpaint import _steps
+from relightify.inpaint.constraint import Constraint
+from relightify.schedule import NoiseSchedule
+
+__all__ = ["Params", "sample"]
+
+
+@dataclass(frozen=True)
+class Params:
+    num_steps: int = 200
+    """N, the DDIM sub-sequence length (the paper's 200)."""
+    eta: float = 0.0
+    """eta of DDIM Eq. 16: 0 (default) deterministic DDIM; 1 makes this strided MCG."""
+    step_size: float = 1.0
+    """alpha of Eq. 9e-9f (for norm="l2": the step along the normalised gradient)."""
+    norm: _steps.Norm = "l2"
+    """"l2": differentiate ||r|| (official MCG/DPS code); "squared": ||r||^2 (Eq. 9d)."""
+
+    def __post_init__(self) -> None:
+        _steps.check_num_steps(self.num_steps)
+        _steps.check_eta(self.eta)
+        _steps.check_gradient_params(self.step_size, self.norm)
+
+    def model_calls(self, schedule: NoiseSchedule) -> int:
+        return self.num_steps
+
+
+def sample(
+    denoiser: Denoiser,
+    z_T: torch.Tensor,
+    schedule: NoiseSchedule,
+    constraint: Constraint | None,
+    params: Params | None = None,
+    *,
+    generator: torch.Generator,
+    callback: _steps.Callback | None = None,
+) -> torch.Tensor:
+    """z_T (B, C, ...) start noise -> z0 (B, C, ...) with the observed entries equal to
+    constraint.known. callback gets {step, num_steps, t, t_next, z, z0_hat, residual (B,),
+    step_size (B,): the effective alpha for the squared loss} after each step. Without a
+    constraint this is DDIM sampling."""
+    params = params or Params()
+    constraint = _steps.active(constraint, z_T)
+    lv = _steps.levels(schedule, params.num_steps)
+    z = z_T
+
+    def reverse(z_t: torch.Tensor, t: int, s: int, pred: _steps.Prediction) -> torch.Tensor:
+        return _steps.ddim_step(schedule, z_t, t, s, pred.eps, pred.z0_hat, params.eta, generator)
+
+    for i, (t, s) in enumerate(pairwise(lv)):
+        z, pred, info = _steps.mcg_step(
+            schedule,
+            denoiser,
+            reverse,
+            z,
+            t,
+            s,
+            constraint,
+            params.step_size,
+            params.norm,
+            generator,
+        )
+        _steps.report(
+            callback,
+            step=i,
+            num_steps=len(lv) - 1,
+            t=t,
+            t_next=s,
+            z=z,
+            z0_hat=pred.z0_hat,
+            **info,
+        )
+    return z

@@ -1,0 +1,73 @@
+"""Score-SDE-style inpainting by replacement (Song et al. 2021, "Score-Based Generative
+Modeling through Stochastic Differential Equations", Sec. 5 and App. I.2): each step is an
+ancestral reverse step of every channel, then the known latent, forward-diffused to the new
+level, pasted over the observed entries. Relightify Eq. 9 without the gradient term.
+
+Code name -> paper symbol (Relightify Eq. 9):
+
+    z_T             z_T ~ N(0, I), the start noise (given by the harness)
+    t, s            t and t - 1 (or the next level of a strided chain)
+    z_unknown       z_{t-1}^unknown (Eq. 9a), inside _steps.replacement_step
+    known, M        z_{T_0} and m over the observed channels (constraint)
+    z               m . z_{T_{t-1}}^known + (1 - m) . z_{t-1}^unknown (Eq. 9b, 9e, 9f, alpha = 0)
+
+The replacement is an approximation (Song et al. approximate the conditional score by the
+joint score at a noised copy of the known part): it is not exact even for Gaussian data.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from itertools import pairwise
+
+import torch
+
+from relightify.denoiser import Denoiser
+from relightify.inpaint import _steps
+from relightify.inpaint.constraint import Constraint
+from relightify.schedule import NoiseSchedule
+
+__all__ = ["Params", "sample"]
+
+
+@dataclass(frozen=True)
+class Params:
+    num_steps: int | None = None
+    """Reverse steps; None: every level of the schedule (T); fewer: a strided chain."""
+
+    def __post_init__(self) -> None:
+        _steps.check_num_steps(self.num_steps)
+
+    def model_calls(self, schedule: NoiseSchedule) -> int:
+        return self.num_steps or schedule.num_steps
+
+
+def sample(
+    denoiser: Denoiser,
+    z_T: torch.Tensor,
+    schedule: NoiseSchedule,
+    constraint: Constraint | None,
+    params: Params | None = None,
+    *,
+    generator: torch.Generator,
+    callback: _steps.Callback | None = None,
+) -> torch.Tensor:
+    """z_T (B, C, ...) start noise -> z0 (B, C, ...) with the observed entries equal to
+    constraint.known. callback gets {step, num_steps, t, t_next, z, z0_hat, residual (B,)}."""
+    params = params or Params()
+    constraint = _steps.active(constraint, z_T)
+    lv = _steps.levels(schedule, params.num_steps)
+    z = z_T
+    for i, (t, s) in enumerate(pairwise(lv)):
+        z, pred = _steps.replacement_step(schedule, denoiser, z, t, s, constraint, generator)
+        _steps.report(
+            callback,
+            step=i,
+            num_steps=len(lv) - 1,
+            t=t,
+            t_next=s,
+            z=z,
+            z0_hat=pred.z0_hat,
+            residual=pred.residual,
+        )
+    return z

@@ -1,0 +1,294 @@
+"""``python -m relightify.sample``: complete a partial UV texture, or sample the prior.
+
+Completion (texture completion and channel-wise reflectance prediction, Relightify Sec. 3.3)::
+
+    python -m relightify.sample --checkpoint CKPT --partial TEXTURE.png --known-mask MASK.png \\
+        --algorithm {mcg,mcg_ddim,score_sde,repaint} --out DIR
+
+writes ``texture.png``, ``diffuse_albedo.png``, ``specular_albedo.png``, ``normals.png`` (the
+four maps, encoded as on disk: T sRGB as a camera records it, Ad sRGB-encoded, As, normals as
+(n + 1) / 2), ``known_mask.png``, ``contact_sheet.png`` and ``config.json`` (the resolved
+config, the sampler's parameters, model calls, seconds and the residual per step).
+
+The prior (the paper's Fig. 3)::
+
+    python -m relightify.sample --checkpoint CKPT --unconditional N --out DIR
+
+writes ``sample_000/`` ... with the four maps each, a contact sheet of all of them and
+``config.json``. Inputs are checked before the model runs; every file is written atomically.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+import tyro
+
+from envmaps.image_io import ImageFileError, atomic_path, read_png, write_png
+from relightify.denoiser import CountingDenoiser, EpsDenoiser
+from relightify.inpaint import INPAINTING, UNCONDITIONAL, algorithm
+from relightify.inpaint.latent_constraint import encode_partial, paste_observed
+
+__all__ = ["MAP_FILES", "SampleConfig", "main", "run"]
+
+Algorithm = Literal["mcg", "mcg_ddim", "score_sde", "repaint", "ddpm", "ddim"]
+MAP_FILES = {
+    "texture": "texture.png",
+    "diffuse_albedo": "diffuse_albedo.png",
+    "specular_albedo": "specular_albedo.png",
+    "normals": "normals.png",
+}
+
+
+@dataclass
+class SampleConfig:
+    out: Path
+    """Output folder."""
+    checkpoint: Path | None = None
+    """A ``model.safetensors`` (or its run folder); default: the compact default model."""
+    partial: Path | None = None
+    """The partial UV texture (PNG, as a camera records it, res x res); needs --known-mask."""
+    known_mask: Path | None = None
+    """PNG, white (> 0.5) where the partial texture is observed, its size."""
+    known_normals: Path | None = None
+    """Optional normals map ((n + 1) / 2 PNG) observed everywhere, e.g. from a 3DMM fit."""
+    unconditional: int = 0
+    """N > 0: write N samples of the prior instead of a completion."""
+    algorithm: Algorithm | None = None
+    """Sampler; default mcg for a completion, ddpm for the prior."""
+    steps: int | None = None
+    """Reverse steps; default: the algorithm's (T, or 200 for ddim and mcg_ddim)."""
+    step_size: float = 1.0
+    """MCG's alpha (for norm l2: the step along the normalised gradient)."""
+    norm: Literal["l2", "squared"] = "l2"
+    """MCG's loss: l2 = ||r|| (official MCG code), squared = ||r||^2 (Eq. 9d)."""
+    eta: float = 0.0
+    """DDIM's eta (ddim, mcg_ddim)."""
+    jump_length: int = 10
+    """RePaint: levels to go back up at each resampling point."""
+    jump_n_sample: int = 10
+    """RePaint: passes through each resampling point."""
+    paste_known: bool = True
+    """Paste the observed texels back into the decoded maps."""
+    seed: int = 0
+    """Seed of the start noise and of every step's noise."""
+    device: str = "cpu"
+    """torch device, e.g. cuda."""
+
+
+def _params(cfg: SampleConfig, name: str):
+    """The algorithm's Params from the config: only the fields it has."""
+    mod = algorithm(name)
+    given = {
+        "num_steps": cfg.steps,
+        "step_size": cfg.step_size,
+        "norm": cfg.norm,
+        "eta": cfg.eta,
+        "jump_length": cfg.jump_length,
+        "jump_n_sample": cfg.jump_n_sample,
+    }
+    names = {f.name for f in dataclasses.fields(mod.Params)}
+    return mod.Params(**{k: v for k, v in given.items() if k in names and v is not None})
+
+
+def _check_config(cfg: SampleConfig) -> str:
+    """Validate the mode and return the algorithm's name."""
+    if cfg.unconditional < 0:
+        raise ValueError(f"--unconditional must be >= 0, got {cfg.unconditional}")
+    if cfg.unconditional and (cfg.partial or cfg.known_mask or cfg.known_normals):
+        raise ValueError("--unconditional samples the prior; it takes no --partial/--known-mask")
+    if not cfg.unconditional and (cfg.partial is None or cfg.known_mask is None):
+        raise ValueError("give --partial and --known-mask (a completion) or --unconditional N")
+    name = cfg.algorithm or ("ddpm" if cfg.unconditional else "mcg")
+    algorithm(name)  # a clear error for a name the command line did not check
+    if not cfg.unconditional and name in UNCONDITIONAL:
+        raise ValueError(
+            f"--algorithm {name} samples the prior; a completion needs one of"
+            f" {', '.join(INPAINTING)}"
+        )
+    return name
+
+
+def _read_rgb(path: Path, res: int, what: str) -> np.ndarray:
+    data = read_png(path)
+    if data.shape[:2] != (res, res) or data.shape[2] not in (3, 4):
+        raise ValueError(
+            f"{path}: {what} is {data.shape[1]}x{data.shape[0]} with {data.shape[2]} channels;"
+            f" the model expects {res}x{res} RGB"
+        )
+    return data[..., :3]
+
+
+def _read_mask(path: Path, res: int) -> np.ndarray:
+    data = read_png(path)
+    if data.shape[:2] != (res, res):
+        raise ValueError(
+            f"{path}: known mask is {data.shape[1]}x{data.shape[0]}; the partial texture and"
+            f" the model are {res}x{res}"
+        )
+    grey = data[..., :1] if data.shape[2] <= 2 else data[..., :3].max(-1, keepdims=True)
+    return grey[..., 0] > 0.5
+
+
+def _to_model(image: np.ndarray) -> torch.Tensor:
+    """(H, W, C) in [0, 1] -> (1, C, H, W) in [-1, 1]."""
+    return torch.from_numpy(np.ascontiguousarray(image.transpose(2, 0, 1)))[None] * 2.0 - 1.0
+
+
+def _to_disk(maps: torch.Tensor, channels: dict[str, tuple[int, int]]) -> dict[str, np.ndarray]:
+    """(10, H, W) in [-1, 1] -> {map name: (H, W, C) in [0, 1]}."""
+    arr = ((maps.detach().cpu().float().numpy() + 1.0) / 2.0).clip(0.0, 1.0)
+    return {name: arr[a:b].transpose(1, 2, 0) for name, (a, b) in channels.items()}
+
+
+def _write_maps(folder: Path, maps: dict[str, np.ndarray]) -> None:
+    for name, image in maps.items():
+        write_png(folder / MAP_FILES[name], image)
+
+
+def _contact_sheet(path: Path, rows: list[dict[str, np.ndarray]]) -> None:
+    """One row of titled panels per entry (H, W) or (H, W, 3) in [0, 1]."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols = len(rows[0])
+    fig, axes = plt.subplots(len(rows), cols, figsize=(2.6 * cols, 2.8 * len(rows)), squeeze=False)
+    for r, row in enumerate(rows):
+        for ax, (title, image) in zip(axes[r], row.items(), strict=True):
+            image = image[..., 0] if image.ndim == 3 and image.shape[2] == 1 else image
+            ax.imshow(
+                np.clip(image, 0, 1), cmap="gray" if image.ndim == 2 else None, vmin=0, vmax=1
+            )
+            ax.set_title(title, fontsize=9)
+            ax.axis("off")
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
+    plt.close(fig)
+
+
+def _load_model(cfg: SampleConfig):
+    from relightify.model import DEFAULT_CHECKPOINT, LatentModel
+
+    return LatentModel.from_checkpoint(cfg.checkpoint or DEFAULT_CHECKPOINT)
+
+
+def _sample(model, name: str, params, constraint, batch: int, cfg: SampleConfig):
+    """Run one sampler; (z0 (B, 12, h, w), counter, seconds, residual per step)."""
+    device = torch.device(cfg.device)
+    generator = torch.Generator(device=device).manual_seed(cfg.seed)
+    z_T = torch.randn(batch, *model.latent_shape, generator=generator, device=device)
+    counter = CountingDenoiser(EpsDenoiser(model.unet_eps, model.schedule))
+    residuals: list[float] = []
+
+    def callback(info: dict) -> None:
+        if info.get("residual") is not None:
+            residuals.append(float(info["residual"].mean()))
+
+    t0 = time.perf_counter()
+    z0 = algorithm(name).sample(
+        counter, z_T, model.schedule, constraint, params, generator=generator, callback=callback
+    )
+    return z0, counter, time.perf_counter() - t0, residuals
+
+
+def _complete(cfg: SampleConfig, model, name: str, params) -> dict:
+    res = model.res
+    texture = _read_rgb(cfg.partial, res, "partial texture")
+    known = _read_mask(cfg.known_mask, res)
+    maps = torch.zeros(1, 10, res, res)
+    a, b = model.map_channels["texture"]
+    maps[:, a:b] = _to_model(texture)
+    observed = {"texture": torch.from_numpy(known)[None, None].float()}
+    if cfg.known_normals is not None:
+        a, b = model.map_channels["normals"]
+        maps[:, a:b] = _to_model(_read_rgb(cfg.known_normals, res, "normals map"))
+        observed["normals"] = torch.ones(1, 1, res, res)
+    device = torch.device(cfg.device)
+    constraint = encode_partial(
+        model, maps.to(device), {k: v.to(device) for k, v in observed.items()}
+    )
+    z0, counter, seconds, residuals = _sample(model, name, params, constraint, 1, cfg)
+    with torch.no_grad():
+        decoded = model.decode(z0)
+    if cfg.paste_known:
+        decoded = paste_observed(decoded, maps.to(decoded), observed, model.map_channels)
+    out_maps = _to_disk(decoded[0], model.map_channels)
+    _write_maps(cfg.out, out_maps)
+    write_png(cfg.out / "known_mask.png", known.astype(np.float32))
+    shown = {"partial T": texture * known[..., None], "known mask": known.astype(np.float32)}
+    _contact_sheet(cfg.out / "contact_sheet.png", [{**shown, **out_maps}])
+    return {
+        "model_calls": counter.calls,
+        "seconds": round(seconds, 3),
+        "known_latent_cells": int(
+            constraint.known_mask[:, model.latent_channels["texture"][0]].sum()
+        ),
+        "residual_per_step": residuals,
+    }
+
+
+def _prior(cfg: SampleConfig, model, name: str, params) -> dict:
+    z0, counter, seconds, _ = _sample(model, name, params, None, cfg.unconditional, cfg)
+    with torch.no_grad():
+        decoded = model.decode(z0)
+    rows = []
+    for i in range(cfg.unconditional):
+        out_maps = _to_disk(decoded[i], model.map_channels)
+        _write_maps(cfg.out / f"sample_{i:03d}", out_maps)
+        rows.append({f"{i}: {k}": v for k, v in out_maps.items()})
+    _contact_sheet(cfg.out / "contact_sheet.png", rows)
+    return {"model_calls": counter.calls, "seconds": round(seconds, 3)}
+
+
+def run(cfg: SampleConfig, model=None) -> dict:
+    """Do what the config says; ``model`` (a ``LatentModel``) overrides the checkpoint."""
+    name = _check_config(cfg)
+    params = _params(cfg, name)
+    for path in (cfg.partial, cfg.known_mask, cfg.known_normals):
+        if path is not None and not Path(path).is_file():
+            raise ValueError(f"{path}: no such file")
+    model = model if model is not None else _load_model(cfg)
+    model = model.to(torch.device(cfg.device))
+    mode = _prior if cfg.unconditional else _complete
+    summary = mode(cfg, model, name, params)
+    record = {
+        "config": {
+            k: str(v) if isinstance(v, Path) else v for k, v in dataclasses.asdict(cfg).items()
+        },
+        "algorithm": name,
+        "params": dataclasses.asdict(params),
+        "model": {"res": model.res, "latent_shape": list(model.latent_shape)},
+        **summary,
+    }
+    with atomic_path(cfg.out / "config.json") as tmp:
+        tmp.write_text(json.dumps(record, indent=2))
+    return record
+
+
+def main(argv: list[str] | None = None) -> int:
+    cfg = tyro.cli(SampleConfig, args=argv)
+    try:
+        record = run(cfg)
+    except (ValueError, ImageFileError) as err:
+        print(f"relightify.sample: error: {err}", file=sys.stderr)
+        return 2
+    print(
+        f"relightify.sample: {record['algorithm']} with {record['model_calls']} model calls in"
+        f" {record['seconds']} s; wrote {cfg.out}/"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
