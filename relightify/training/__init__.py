@@ -1,0 +1,1 @@
+"""Training of the four autoencoders and the latent UNet (``python -m relightify.train``)."""

@@ -1,0 +1,286 @@
+"""Stage 1: the four KL-regularised autoencoders (texture 3, diffuse albedo 3, specular albedo
+1, normals 3 channels; a 3-channel latent each).
+
+Loss per map (LDM's ``LPIPSWithDiscriminator`` without LPIPS, which needs downloaded VGG
+weights; SSIM is the structural term that works offline):
+
+    rec  = mean |x - x~| + ssim_weight * mean (1 - SSIM(x, x~))          (x, x~ in [-1, 1])
+    kl   = KL(q(z|x) || N(0, I)) summed over the latent, divided by the map's element count
+    loss = rec + kl_weight * kl [+ disc_weight * (-mean D(x~)) once step >= disc_start]
+
+Dividing both the L1 sum and the KL sum by the element count keeps ``kl_weight`` in LDM's
+units (LDM sums both per image: kl_weight 1e-6 for kl-f8; here 1e-4, see below). The decoder sees z
+= mu + sigma * eps with eps drawn per step from (seed, step). The texture alone is colour-augmented
+(random per-channel gains, ``texture_gain_aug``): the val and test splits are lit by environment
+maps no training sample uses, and without it the compact texture autoencoder returned the training
+split's mean colour for every input (val PSNR 16.9 dB after 500 steps, 24 dB once each face's mean
+colour was corrected). The optional discriminator is a PatchGAN per map with the hinge loss (LDM
+``hinge_d_loss``) and a fixed weight instead of LDM's adaptive one. At each checkpoint the EMA
+weights are validated on the val split (PSNR and SSIM per map over the face region, in [0, 1]) and
+their latent statistics measured on the whole training split: mean and std of the posterior means,
+and the scale factor 1 / std stored with them.
+
+KL weight: LDM's 1e-6 and 1e-4 gave the same texture autoencoder after 400 compact steps (val
+PSNR 16.5 / 16.6 dB, posterior-mean std 2.45 / 2.48, mean sigma 0.079 / 0.079): at these
+weights the KL term is far below the reconstruction terms either way. 1e-4 is the default, the
+larger of two equally good values, as a bound on the latent scale; the latent std of every
+autoencoder is logged at each checkpoint (``val.csv``) and divided out by its scale factor.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from relightify.data import MAP_CHANNELS, MAP_NAMES, PackedSplit, to_unit
+from relightify.image_metrics import masked_mean, psnr, ssim_map
+from relightify.model import Autoencoders
+from relightify.networks import PatchDiscriminator
+from relightify.presets import get_preset
+from relightify.training.loop import TrainCommon, batch_indices, step_generator
+from relightify.training.runtime import Runtime
+from relightify.training.state import TrainState
+
+__all__ = [
+    "AutoencoderStage",
+    "AutoencoderTrainConfig",
+    "augment_texture",
+    "autoencoder_losses",
+    "latent_statistics",
+    "validate_autoencoders",
+]
+
+_NOISE_STREAM = 1
+
+
+@dataclass
+class AutoencoderTrainConfig(TrainCommon):
+    """``python -m relightify.train autoencoders``: train the four map autoencoders."""
+
+    out: Path = Path("out/autoencoders")
+    """Run folder (config.json, autoencoders.safetensors, train_state.safetensors, logs)."""
+    kl_weight: float = 1e-4
+    """KL weight in LDM's units (see the module docstring; LDM used 1e-6 for kl-f8)."""
+    ssim_weight: float = 0.5
+    """Weight of the structural term (1 - SSIM) beside the L1 term (weight 1)."""
+    disc_start: int = -1
+    """Step from which the patch discriminator trains (-1: no discriminator)."""
+    disc_weight: float = 0.1
+    """Weight of the generator's adversarial loss."""
+    betas: tuple[float, float] = (0.9, 0.99)
+    """AdamW betas (of the discriminator's optimizer too)."""
+    texture_gain_aug: float = 0.5
+    """Colour augmentation of T alone: each sample's channels are multiplied by gains
+    exp(U(-a, a)) (in [0, 1] sRGB, then clipped), so that the texture autoencoder learns
+    lighting colours beyond the training split's environment maps (the val and test splits
+    are lit by other maps). 0 turns it off."""
+    stats_batch: int = 32
+    """Batch size of validation and latent statistics (no effect on training)."""
+
+
+def augment_texture(maps: torch.Tensor, gains: torch.Tensor) -> torch.Tensor:
+    """maps (B, 10, H, W) in [-1, 1] with T (channels 0-2, sRGB) times gains (B, 3, 1, 1) in
+    [0, 1] space, clipped: the lighting colours the texture autoencoder must represent."""
+    t = (to_unit(maps[:, :3]) * gains).clamp(0.0, 1.0) * 2.0 - 1.0
+    return torch.cat([t, maps[:, 3:]], 1)
+
+
+class _Reconstruct(nn.Module):
+    """x (B, c, H, W) and eps (B, 3, h, w) -> (x~, mu, logvar): one autoencoder's training
+    forward pass with the reparameterised sample z = mu + sigma * eps (so that the noise of a
+    sample does not depend on how a batch is split over processes)."""
+
+    def __init__(self, ae: nn.Module) -> None:
+        super().__init__()
+        self.ae = ae
+
+    def forward(self, x: torch.Tensor, eps: torch.Tensor):
+        post = self.ae.encode(x).latent_dist
+        z = post.mean + post.std * eps
+        return self.ae.decode(z).sample, post.mean, post.logvar
+
+
+def autoencoder_losses(
+    x: torch.Tensor, recon: torch.Tensor, mu: torch.Tensor, logvar: torch.Tensor
+) -> dict[str, torch.Tensor]:
+    """Per-batch means: x, recon (B, c, H, W) in [-1, 1]; mu, logvar (B, 3, h, w). Returns
+    ``l1``, ``ssim`` (1 - SSIM) and ``kl`` (nats per map element)."""
+    recon = recon.float()
+    l1 = (recon - x).abs().mean()
+    dssim = (1.0 - ssim_map(to_unit(recon), to_unit(x))).mean()
+    mu, logvar = mu.float(), logvar.float()
+    kl = 0.5 * (mu**2 + logvar.exp() - 1.0 - logvar).flatten(1).sum(1) / x[0].numel()
+    return {"l1": l1, "ssim": dssim, "kl": kl.mean()}
+
+
+@torch.no_grad()
+def validate_autoencoders(
+    autoencoders: Autoencoders, split: PackedSplit, batch: int, device
+) -> dict[str, float]:
+    """Per map, means over the split's samples of the face-region PSNR (dB) and SSIM of the
+    posterior-mean reconstruction, in [0, 1], and of the L1 error in [-1, 1]."""
+    sums: dict[str, float] = {}
+    for start in range(0, len(split), batch):
+        maps, face = split.batch(range(start, min(start + batch, len(split))))
+        maps, face = maps.to(device), face.to(device)
+        recon = autoencoders.decode(autoencoders.encode(maps, scaled=False))
+        for name, (a, b) in MAP_CHANNELS.items():
+            x, y = to_unit(maps[:, a:b]), to_unit(recon[:, a:b])
+            figures = {
+                f"psnr_{name}": psnr(y, x, face),
+                f"ssim_{name}": masked_mean(ssim_map(y, x), face),
+                f"l1_{name}": masked_mean((recon[:, a:b] - maps[:, a:b]).abs(), face),
+            }
+            for k, v in figures.items():
+                sums[k] = sums.get(k, 0.0) + float(v.sum())
+    return {k: v / len(split) for k, v in sums.items()}
+
+
+@torch.no_grad()
+def latent_statistics(
+    autoencoders: Autoencoders, split: PackedSplit, batch: int, device
+) -> dict[str, dict[str, float]]:
+    """Per map: mean and std of the unscaled posterior means over the whole split (all
+    latent channels and positions pooled), and the scale factor 1 / std."""
+    zs: dict[str, list[torch.Tensor]] = {name: [] for name in MAP_NAMES}
+    for start in range(0, len(split), batch):
+        maps, _ = split.batch(range(start, min(start + batch, len(split))))
+        z = autoencoders.encode(maps.to(device), scaled=False).double().cpu()
+        for name, (a, b) in autoencoders.latent_channels.items():
+            zs[name].append(z[:, a:b])
+    stats = {}
+    for name in MAP_NAMES:
+        z = torch.cat(zs[name])
+        std = float(z.std())
+        stats[name] = {"mean": float(z.mean()), "std": std, "scale_factor": 1.0 / std}
+    return stats
+
+
+class AutoencoderStage:
+    name = "autoencoders"
+
+    def __init__(self, cfg: AutoencoderTrainConfig, rt: Runtime, manifest_sha256: str) -> None:
+        self.cfg, self.rt, self.manifest_sha256 = cfg, rt, manifest_sha256
+        preset = get_preset(cfg.preset)
+        self.train = PackedSplit(cfg.data, "train", preset.res)
+        self.val = PackedSplit(cfg.data, "val", preset.res)
+        self.aes = Autoencoders.build(cfg.preset, cfg.seed).to(rt.device).train()
+        self.wrapped = {n: rt.wrap(_Reconstruct(self.aes.nets[n])) for n in MAP_NAMES}
+        modules: dict[str, nn.Module] = {n: self.aes.nets[n] for n in MAP_NAMES}
+        self.discs: dict[str, nn.Module] = {}
+        if cfg.disc_start >= 0:
+            # pix2pix's 3 strided layers (70 px patches) from 128 px maps, fewer below
+            layers = max(1, min(3, preset.res.bit_length() - 5))
+            for i, (n, (a, b)) in enumerate(MAP_CHANNELS.items()):
+                with torch.random.fork_rng(devices=[]):
+                    torch.manual_seed(cfg.seed * 16 + 8 + i)
+                    self.discs[n] = PatchDiscriminator(b - a, layers=layers).to(rt.device)
+                modules[f"disc_{n}"] = self.discs[n]
+            self.wrapped_discs = {n: rt.wrap(d) for n, d in self.discs.items()}
+        optimizers = {
+            k: torch.optim.AdamW(m.parameters(), lr=cfg.lr, betas=cfg.betas,
+                                 weight_decay=cfg.weight_decay)
+            for k, m in modules.items()
+        }  # fmt: skip
+        from diffusers.training_utils import EMAModel
+
+        emas = {
+            n: EMAModel(self.aes.nets[n].parameters(), decay=cfg.ema_decay,
+                        use_ema_warmup=True, power=cfg.ema_power)
+            for n in MAP_NAMES
+        }  # fmt: skip
+        self.state = TrainState(modules, optimizers, emas)
+        self.base_lrs = dict.fromkeys(optimizers, cfg.lr)
+        self.loss_columns = ["loss"] + [f"l1_{n}" for n in MAP_NAMES] + [f"kl_{n}" for n in
+                                                                         MAP_NAMES]  # fmt: skip
+
+    def _draws(self, step: int, batch: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """The posterior noise (B, 12, h, w) and the texture gains (B, 3, 1, 1) of a step."""
+        gen = step_generator(self.cfg.seed, _NOISE_STREAM, step)
+        eps = torch.randn((batch, *self.aes.latent_shape), generator=gen)
+        a = self.cfg.texture_gain_aug
+        gains = torch.empty(batch, 3, 1, 1).uniform_(-a, a, generator=gen).exp()
+        return eps, gains
+
+    def train_step(self, step: int) -> dict[str, float]:
+        cfg, rt = self.cfg, self.rt
+        idx = batch_indices(cfg.seed, step, len(self.train), cfg.batch_size)
+        part = rt.local_slice(cfg.batch_size)
+        maps, _ = self.train.batch(idx[part])
+        maps = maps.to(rt.device)
+        eps, gains = self._draws(step, cfg.batch_size)
+        eps = eps[part].to(rt.device)
+        maps = augment_texture(maps, gains[part].to(rt.device))
+        adversarial = bool(self.discs) and step >= cfg.disc_start
+        logs: dict[str, float] = {}
+        for name, (a, b) in MAP_CHANNELS.items():
+            za, zb = self.aes.latent_channels[name]
+            logs.update(self._map_step(name, maps[:, a:b], eps[:, za:zb], adversarial))
+        logs["loss"] = sum(logs[f"loss_{n}"] for n in MAP_NAMES)
+        return logs
+
+    def _map_step(self, name: str, x, eps, adversarial: bool) -> dict[str, float]:
+        cfg, net = self.cfg, self.aes.nets[name]
+        with self.rt.autocast():
+            recon, mu, logvar = self.wrapped[name](x, eps)
+        terms = autoencoder_losses(x, recon, mu, logvar)
+        loss = terms["l1"] + cfg.ssim_weight * terms["ssim"] + cfg.kl_weight * terms["kl"]
+        out = {f"{k}_{name}": float(v.detach()) for k, v in terms.items()}
+        if adversarial:
+            disc = self.discs[name]
+            disc.requires_grad_(False)  # the generator's loss must not train D
+            with self.rt.autocast():
+                g_loss = -disc(recon).float().mean()
+            disc.requires_grad_(True)
+            loss = loss + cfg.disc_weight * g_loss
+            out[f"g_adv_{name}"] = float(g_loss.detach())
+        self._optimize(name, net, loss)
+        self.state.emas[name].step(net.parameters())
+        if adversarial:
+            out[f"d_{name}"] = self._disc_step(name, x, recon.detach())
+        out[f"loss_{name}"] = float(loss.detach())
+        return out
+
+    def _optimize(self, key: str, module: nn.Module, loss: torch.Tensor) -> None:
+        opt = self.state.optimizers[key]
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(module.parameters(), self.cfg.grad_clip)
+        opt.step()
+
+    def _disc_step(self, name: str, real: torch.Tensor, fake: torch.Tensor) -> float:
+        """Hinge loss (LDM ``hinge_d_loss``) on one forward pass of real and fake together."""
+        with self.rt.autocast():
+            logits = self.wrapped_discs[name](torch.cat([real, fake])).float()
+        d_real, d_fake = logits.chunk(2)
+        loss = 0.5 * (F.relu(1.0 - d_real).mean() + F.relu(1.0 + d_fake).mean())
+        self._optimize(f"disc_{name}", self.discs[name], loss)
+        return float(loss.detach())
+
+    def ema_autoencoders(self) -> Autoencoders:
+        """A copy of the autoencoders holding the EMA weights, in eval mode."""
+        nets = {}
+        for name in MAP_NAMES:
+            nets[name] = copy.deepcopy(self.aes.nets[name]).eval()
+            self.state.emas[name].copy_to(nets[name].parameters())
+        return Autoencoders(nets, self.aes.arch, self.aes.res).requires_grad_(False)
+
+    def checkpoint(self, step: int, meta: dict) -> dict[str, float]:
+        aes = self.ema_autoencoders()
+        dev, b = self.rt.device, self.cfg.stats_batch
+        val = validate_autoencoders(aes, self.val, b, dev)
+        stats = latent_statistics(aes, self.train, b, dev)
+        aes.scale_factors = {n: stats[n]["scale_factor"] for n in MAP_NAMES}
+        figures = {**val, **{f"latent_std_{n}": stats[n]["std"] for n in MAP_NAMES},
+                   **{f"latent_mean_{n}": stats[n]["mean"] for n in MAP_NAMES}}  # fmt: skip
+        aes.save(
+            self.cfg.out / "autoencoders.safetensors",
+            {**meta, "manifest_sha256": self.manifest_sha256, "latent_stats": stats,
+             "val": val, "weights": "ema"},
+        )  # fmt: skip
+        return figures

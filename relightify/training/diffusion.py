@@ -1,0 +1,196 @@
+"""Stage 2: the latent diffusion UNet on the four autoencoders' concatenated latents.
+
+The training split is encoded once with the autoencoders' EMA weights (posterior means, each
+map's latents times its scale factor, 1 / std over the training split, from the autoencoders'
+checkpoint). Each step then follows DDPM's Algorithm 1 (Ho et al. 2020) with LDM's schedule:
+t ~ U{0, ..., T - 1}, eps ~ N(0, I), z_t = sqrt(alpha_bar_t) z_0 + sqrt(1 - alpha_bar_t) eps
+(``NoiseSchedule.q_sample``), loss = mean (eps - eps_theta(z_t, t))^2, with eps_theta formed
+from the UNet's output as ``unet_output`` says (``relightify.model.eps_from_output``; the
+default "eps_skip" adds the linear guess sqrt(1 - alpha_bar_t) z_t). t and eps of step s are
+drawn from (seed, s) for the whole global batch, so that any split over processes sees the
+same draws. The validation loss is the same MSE on the val split's latents with draws fixed
+once (``val_draws`` per sample), so that checkpoints compare on equal terms.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import torch
+import torch.nn.functional as F
+
+from relightify.checkpoint import CheckpointError, file_sha256
+from relightify.data import PackedSplit
+from relightify.model import Autoencoders, LatentModel, eps_from_output
+from relightify.networks import build_unet, unet_kwargs
+from relightify.presets import get_preset
+from relightify.schedule import NoiseSchedule, linear_schedule
+from relightify.training.loop import TrainCommon, batch_indices, step_generator
+from relightify.training.runtime import Runtime
+from relightify.training.state import TrainState
+
+__all__ = [
+    "DiffusionStage",
+    "DiffusionTrainConfig",
+    "diffusion_loss",
+    "encode_split",
+    "predict_eps",
+]
+
+_NOISE_STREAM, _VAL_STREAM = 2, 3
+
+
+@dataclass
+class DiffusionTrainConfig(TrainCommon):
+    """``python -m relightify.train diffusion``: train the latent UNet."""
+
+    autoencoders: Path = Path("out/autoencoders")
+    """The autoencoders' run folder (or its autoencoders.safetensors)."""
+    out: Path = Path("out/diffusion")
+    """Run folder (config.json, model.safetensors, train_state.safetensors, logs)."""
+    betas: tuple[float, float] = (0.9, 0.999)
+    """AdamW betas."""
+    unet_output: Literal["eps", "eps_skip"] = "eps_skip"
+    """What the UNet's output F means (``relightify.model.eps_from_output``): eps itself, or
+    the residual of eps_theta = sqrt(1 - alpha_bar) z_t + sqrt(alpha_bar) F. The loss is the
+    eps MSE either way."""
+    val_draws: int = 8
+    """(t, eps) draws per val sample for the validation loss."""
+    stats_batch: int = 32
+    """Batch size of encoding and validation (no effect on training)."""
+
+
+@torch.no_grad()
+def encode_split(autoencoders: Autoencoders, split: PackedSplit, batch: int, device):
+    """Scaled latents of a whole split: (N, 12, h, w) float32 on ``device``."""
+    out = []
+    for start in range(0, len(split), batch):
+        maps, _ = split.batch(range(start, min(start + batch, len(split))))
+        out.append(autoencoders.encode(maps.to(device)))
+    return torch.cat(out)
+
+
+def predict_eps(unet, schedule: NoiseSchedule, z_t, t, unet_output: str) -> torch.Tensor:
+    """eps_theta (B, 12, h, w) float32 of z_t (B, 12, h, w) at levels t (B,) long."""
+    out = unet(z_t, t).sample.float()
+    return eps_from_output(out, z_t.float(), t, schedule, unet_output)
+
+
+def diffusion_loss(
+    unet, schedule: NoiseSchedule, z0: torch.Tensor, t: torch.Tensor, eps: torch.Tensor,
+    unet_output: str,
+) -> torch.Tensor:  # fmt: skip
+    """DDPM's simple loss: z0, eps (B, 12, h, w), t (B,) long -> mean squared error of the
+    predicted noise (per-sample means averaged over the batch)."""
+    z_t = schedule.q_sample(z0, t, eps)
+    return F.mse_loss(predict_eps(unet, schedule, z_t, t, unet_output), eps)
+
+
+def _draws(gen: torch.Generator, batch: int, shape, num_steps: int):
+    t = torch.randint(0, num_steps, (batch,), generator=gen)
+    return t, torch.randn((batch, *shape), generator=gen)
+
+
+class DiffusionStage:
+    name = "diffusion"
+
+    def __init__(self, cfg: DiffusionTrainConfig, rt: Runtime, manifest_sha256: str) -> None:
+        self.cfg, self.rt, self.manifest_sha256 = cfg, rt, manifest_sha256
+        preset = get_preset(cfg.preset)
+        ae_path = cfg.autoencoders
+        ae_path = ae_path / "autoencoders.safetensors" if ae_path.is_dir() else ae_path
+        self.autoencoders, self.ae_meta = Autoencoders.from_checkpoint(ae_path)
+        self.autoencoders.to(rt.device)
+        self.ae_sha256 = file_sha256(ae_path)
+        if self.ae_meta.get("manifest_sha256") != manifest_sha256:
+            raise CheckpointError(
+                f"{ae_path}: trained on the dataset with manifest sha256 "
+                f"{self.ae_meta.get('manifest_sha256')}, not {cfg.data}'s {manifest_sha256}"
+            )
+        if self.autoencoders.res != preset.res:
+            raise CheckpointError(
+                f"{ae_path}: autoencoders for {self.autoencoders.res} px maps, preset "
+                f"{cfg.preset!r} uses {preset.res} px"
+            )
+        self.schedule_spec = {"num_steps": preset.schedule.num_steps,
+                              "beta_start": preset.schedule.beta_start,
+                              "beta_end": preset.schedule.beta_end}  # fmt: skip
+        self.schedule = linear_schedule(**self.schedule_spec)
+        b = cfg.stats_batch
+        self.z_train = encode_split(self.autoencoders, PackedSplit(cfg.data, "train", preset.res),
+                                    b, rt.device)  # fmt: skip
+        self.z_val = encode_split(self.autoencoders, PackedSplit(cfg.data, "val", preset.res), b,
+                                  rt.device)  # fmt: skip
+        shape = self.autoencoders.latent_shape
+        self.unet_arch = unet_kwargs(preset.unet, shape[0], shape[1])
+        self.unet = build_unet(self.unet_arch, seed=cfg.seed).to(rt.device).train()
+        self.wrapped = rt.wrap(self.unet)
+        opt = torch.optim.AdamW(self.unet.parameters(), lr=cfg.lr, betas=cfg.betas,
+                                weight_decay=cfg.weight_decay)  # fmt: skip
+        from diffusers.training_utils import EMAModel
+
+        ema = EMAModel(self.unet.parameters(), decay=cfg.ema_decay, use_ema_warmup=True,
+                       power=cfg.ema_power)  # fmt: skip
+        self.state = TrainState({"unet": self.unet}, {"unet": opt}, {"unet": ema})
+        self.base_lrs = {"unet": cfg.lr}
+        self.loss_columns = ["loss"]
+
+    def train_step(self, step: int) -> dict[str, float]:
+        cfg, rt = self.cfg, self.rt
+        idx = batch_indices(cfg.seed, step, len(self.z_train), cfg.batch_size)
+        part = rt.local_slice(cfg.batch_size)
+        gen = step_generator(cfg.seed, _NOISE_STREAM, step)
+        t, eps = _draws(gen, cfg.batch_size, self.z_train.shape[1:], self.schedule.num_steps)
+        z0 = self.z_train[torch.as_tensor(idx[part], device=rt.device)]
+        with rt.autocast():
+            loss = diffusion_loss(self.wrapped, self.schedule, z0, t[part].to(rt.device),
+                                  eps[part].to(rt.device), cfg.unet_output)  # fmt: skip
+        opt = self.state.optimizers["unet"]
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.unet.parameters(), cfg.grad_clip)
+        opt.step()
+        self.state.emas["unet"].step(self.unet.parameters())
+        return {"loss": float(loss.detach())}
+
+    @torch.no_grad()
+    def validation_loss(self, unet) -> dict[str, float]:
+        """Mean val MSE, overall and by quarter of the schedule (t in [0, T/4), ...)."""
+        gen = step_generator(self.cfg.seed, _VAL_STREAM, 0)
+        n, b, num_steps = len(self.z_val), self.cfg.stats_batch, self.schedule.num_steps
+        per_t: list[torch.Tensor] = []
+        ts: list[torch.Tensor] = []
+        for _ in range(self.cfg.val_draws):
+            t, eps = _draws(gen, n, self.z_val.shape[1:], num_steps)
+            for s in range(0, n, b):
+                tt, ee = t[s : s + b].to(self.rt.device), eps[s : s + b].to(self.rt.device)
+                z_t = self.schedule.q_sample(self.z_val[s : s + b], tt, ee)
+                err = (predict_eps(unet, self.schedule, z_t, tt, self.cfg.unet_output) - ee) ** 2
+                per_t.append(err.flatten(1).mean(1).cpu())
+            ts.append(t)
+        err, t = torch.cat(per_t), torch.cat(ts)
+        out = {"val_loss": float(err.mean())}
+        for q in range(4):
+            sel = (t >= q * num_steps // 4) & (t < (q + 1) * num_steps // 4)
+            out[f"val_loss_t{q}"] = float(err[sel].mean())
+        return out
+
+    def checkpoint(self, step: int, meta: dict) -> dict[str, float]:
+        unet = copy.deepcopy(self.unet).eval()
+        self.state.emas["unet"].copy_to(unet.parameters())
+        val = self.validation_loss(unet)
+        model = LatentModel(self.autoencoders, unet, self.unet_arch, self.schedule,
+                            self.schedule_spec, unet_output=self.cfg.unet_output)  # fmt: skip
+        model.save(
+            self.cfg.out / "model.safetensors",
+            {**meta, "manifest_sha256": self.manifest_sha256, "weights": "ema",
+             "preset": get_preset(self.cfg.preset).to_dict(), "val": val,
+             "autoencoders_val": self.ae_meta.get("val", {}),
+             "autoencoders_latent_stats": self.ae_meta.get("latent_stats", {}),
+             "autoencoders_config": self.ae_meta.get("config", {}),
+             "autoencoders_sha256": self.ae_sha256},
+        )  # fmt: skip
+        return val

@@ -1,0 +1,120 @@
+"""relightify.train on a tiny synthetic dataset: what a run writes, the latent scale factors,
+the self-contained diffusion model, the schedule's pure functions, refusal to resume with other
+settings. (Resume after SIGKILL: test_train_resume.py; DDP: test_train_ddp.py.)"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from relightify.data import MAP_CHANNELS, PackedSplit, manifest_sha256
+from relightify.model import Autoencoders, LatentModel
+from relightify.train import train
+from relightify.training.loop import ConfigMismatchError, batch_indices, lr_factor
+from tests.train_helpers import ae_cfg, diff_cfg, train_state, write_packed_dataset
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory) -> Path:
+    return write_packed_dataset(tmp_path_factory.mktemp("data"), res=16, counts=(16, 8, 4))
+
+
+@pytest.fixture(scope="module")
+def ae_run(dataset, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("ae")
+    train(ae_cfg(dataset, out, steps=6, checkpoint_every=3))
+    return out
+
+
+def test_autoencoder_run_writes_config_checkpoint_and_logs(ae_run, dataset):
+    config = json.loads((ae_run / "config.json").read_text())
+    assert config["steps"] == 6 and config["batch_size"] == 4 and config["preset"] == "tiny"
+    _, meta = Autoencoders.from_checkpoint(ae_run)
+    assert meta["manifest_sha256"] == manifest_sha256(dataset) and meta["step"] == 6
+    assert meta["config"]["kl_weight"] == config["kl_weight"]
+    val = (ae_run / "val.csv").read_text().splitlines()
+    assert [r.split(",")[0] for r in val[1:]] == ["3", "6"]  # one row per checkpoint
+    for name in MAP_CHANNELS:
+        assert f"psnr_{name}" in val[0] and f"ssim_{name}" in val[0]
+    log = (ae_run / "log.csv").read_text().splitlines()
+    assert [r.split(",")[0] for r in log[1:]] == ["2", "4", "6"]
+    assert (ae_run / "loss.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_scale_factors_make_the_training_latents_unit_std(ae_run, dataset):
+    aes, meta = Autoencoders.from_checkpoint(ae_run)
+    maps, _ = PackedSplit(dataset, "train", aes.res).batch(range(16))
+    with torch.no_grad():
+        z = aes.encode(maps).double()
+        raw = aes.encode(maps, scaled=False).double()
+    for name, (a, b) in aes.latent_channels.items():
+        assert abs(float(z[:, a:b].std()) - 1.0) < 1e-5
+        assert aes.scale_factors[name] == pytest.approx(1.0 / float(raw[:, a:b].std()), rel=1e-5)
+        assert meta["latent_stats"][name]["std"] == pytest.approx(float(raw[:, a:b].std()))
+
+
+def test_diffusion_run_gives_a_self_contained_model(ae_run, dataset, tmp_path):
+    out = tmp_path / "ldm"
+    train(diff_cfg(dataset, ae_run, out, steps=4, checkpoint_every=4))
+    model = LatentModel.from_checkpoint(out)
+    aes, _ = Autoencoders.from_checkpoint(ae_run)
+    assert model.scale_factors == aes.scale_factors
+    assert model.meta["manifest_sha256"] == manifest_sha256(dataset)
+    assert np.isfinite(model.meta["val"]["val_loss"]) and model.meta["step"] == 4
+    assert (out / "config.json").is_file() and (out / "val.csv").is_file()
+    maps, _ = PackedSplit(dataset, "val", model.res).batch([0, 1])
+    with torch.no_grad():
+        assert torch.equal(model.encode(maps), aes.encode(maps))
+
+
+def test_lr_schedule_and_batches_are_pure_functions_of_the_step():
+    assert lr_factor(0, 100, 10, 0.1) == pytest.approx(0.1)
+    assert lr_factor(9, 100, 10, 0.1) == pytest.approx(1.0)
+    assert lr_factor(99, 100, 10, 0.1) == pytest.approx(0.1, abs=1e-3)
+    epoch0 = np.concatenate([batch_indices(0, s, 10, 3) for s in range(3)])
+    assert len(set(epoch0)) == 9  # one epoch: no repeats, the remainder dropped
+    assert np.array_equal(batch_indices(0, 4, 10, 3), batch_indices(0, 4, 10, 3))
+
+
+def test_resume_with_other_settings_is_refused(ae_run, dataset):
+    with pytest.raises(ConfigMismatchError, match="lr"):
+        train(ae_cfg(dataset, ae_run, steps=6, checkpoint_every=3, lr=0.5))
+
+
+def test_the_patch_discriminator_trains_from_disc_start(dataset, tmp_path):
+    train(ae_cfg(dataset, tmp_path, steps=2, checkpoint_every=2, disc_start=1))
+    header = (tmp_path / "log.csv").read_text().splitlines()[0].split(",")
+    assert {"d_texture", "g_adv_normals"} <= set(header)
+    state = train_state(tmp_path)
+    assert any(k.startswith("optim.disc_texture.") for k in state)
+    assert any(k.startswith("model.disc_normals.") for k in state)
+
+
+@pytest.mark.slow
+def test_paper_preset_builds_and_trains_one_step_at_batch_1(tmp_path):
+    """512 x 512 maps, f = 8 (64 x 64 x 12 latents), the LDM-sized UNet; one step each."""
+    data = write_packed_dataset(tmp_path / "data", res=512, counts=(1, 1, 1))
+    train(ae_cfg(data, tmp_path / "ae", preset="paper", steps=1, batch_size=1, stats_batch=1))
+    aes, _ = Autoencoders.from_checkpoint(tmp_path / "ae")
+    assert aes.latent_shape == (12, 64, 64)
+    assert aes.arch["texture"]["block_out_channels"] == [128, 256, 512, 512]
+    train(diff_cfg(data, tmp_path / "ae", tmp_path / "ldm", preset="paper", steps=1,
+                   batch_size=1, stats_batch=1, val_draws=1))  # fmt: skip
+    model = LatentModel.from_checkpoint(tmp_path / "ldm")
+    assert model.unet_arch["block_out_channels"] == [224, 448, 672, 896]
+    assert model.res == 512 and model.latent_shape == (12, 64, 64)
+    assert np.isfinite(model.meta["val"]["val_loss"])
+
+
+def test_texture_augmentation_scales_only_the_texture_and_clips():
+    from relightify.training.autoencoders import augment_texture
+
+    maps = torch.zeros(1, 10, 2, 2)  # 0.5 in [0, 1]
+    gains = torch.tensor([1.0, 1.5, 3.0]).view(1, 3, 1, 1)
+    out = augment_texture(maps, gains)
+    torch.testing.assert_close(out[0, :3, 0, 0], torch.tensor([0.0, 0.5, 1.0]))  # 0.5, .75, 1
+    assert torch.equal(out[:, 3:], maps[:, 3:])
