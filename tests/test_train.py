@@ -59,7 +59,7 @@ def test_scale_factors_make_the_training_latents_unit_std(ae_run, dataset):
 
 def test_diffusion_run_gives_a_self_contained_model(ae_run, dataset, tmp_path):
     out = tmp_path / "ldm"
-    train(diff_cfg(dataset, ae_run, out, steps=4, checkpoint_every=4))
+    train(diff_cfg(dataset, ae_run, out, steps=4, checkpoint_every=2))
     model = LatentModel.from_checkpoint(out)
     aes, _ = Autoencoders.from_checkpoint(ae_run)
     assert model.scale_factors == aes.scale_factors
@@ -69,6 +69,11 @@ def test_diffusion_run_gives_a_self_contained_model(ae_run, dataset, tmp_path):
     maps, _ = PackedSplit(dataset, "val", model.res).batch([0, 1])
     with torch.no_grad():
         assert torch.equal(model.encode(maps), aes.encode(maps))
+    rows = [r.split(",") for r in (out / "val.csv").read_text().splitlines()]
+    col = rows[0].index("val_loss")
+    best_step = min(rows[1:], key=lambda r: float(r[col]))[0]
+    best = LatentModel.from_checkpoint(out / "model_best.safetensors")
+    assert best.meta["step"] == int(best_step)
 
 
 def test_lr_schedule_and_batches_are_pure_functions_of_the_step():

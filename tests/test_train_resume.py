@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from safetensors.torch import load_file
 
 from relightify.train import train
 from tests.train_helpers import (
@@ -61,6 +62,10 @@ def _check_resume(make_cfg, tmp_path: Path) -> None:
     assert resumed.keys() == straight.keys()
     for key in straight:  # the same arithmetic in the same order: equal on one CPU
         torch.testing.assert_close(resumed[key], straight[key], rtol=1e-6, atol=1e-7, msg=key)
+    best = [tmp_path / d / "model_best.safetensors" for d in ("killed", "straight")]
+    if best[1].is_file():  # the diffusion stage keeps its best model, and remembers it
+        a, b = (load_file(str(p)) for p in best)
+        assert all(torch.equal(a[k], b[k]) for k in b)
     log = (tmp_path / "killed" / "log.csv").read_text().splitlines()[1:]
     assert [int(r.split(",")[0]) for r in log] == list(range(2, total + 1, 2))
 

@@ -196,6 +196,7 @@ class AutoencoderStage:
         }  # fmt: skip
         self.state = TrainState(modules, optimizers, emas)
         self.base_lrs = dict.fromkeys(optimizers, cfg.lr)
+        self.model_file, self.best_metric = "autoencoders.safetensors", None
         self.loss_columns = ["loss"] + [f"l1_{n}" for n in MAP_NAMES] + [f"kl_{n}" for n in
                                                                          MAP_NAMES]  # fmt: skip
 
@@ -279,7 +280,7 @@ class AutoencoderStage:
         figures = {**val, **{f"latent_std_{n}": stats[n]["std"] for n in MAP_NAMES},
                    **{f"latent_mean_{n}": stats[n]["mean"] for n in MAP_NAMES}}  # fmt: skip
         aes.save(
-            self.cfg.out / "autoencoders.safetensors",
+            self.cfg.out / self.model_file,
             {**meta, "manifest_sha256": self.manifest_sha256, "latent_stats": stats,
              "val": val, "weights": "ema"},
         )  # fmt: skip

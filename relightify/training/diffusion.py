@@ -137,6 +137,7 @@ class DiffusionStage:
         self.state = TrainState({"unet": self.unet}, {"unet": opt}, {"unet": ema})
         self.base_lrs = {"unet": cfg.lr}
         self.loss_columns = ["loss"]
+        self.model_file, self.best_metric = "model.safetensors", "val_loss"
 
     def train_step(self, step: int) -> dict[str, float]:
         cfg, rt = self.cfg, self.rt
@@ -185,7 +186,7 @@ class DiffusionStage:
         model = LatentModel(self.autoencoders, unet, self.unet_arch, self.schedule,
                             self.schedule_spec, unet_output=self.cfg.unet_output)  # fmt: skip
         model.save(
-            self.cfg.out / "model.safetensors",
+            self.cfg.out / self.model_file,
             {**meta, "manifest_sha256": self.manifest_sha256, "weights": "ema",
              "preset": get_preset(self.cfg.preset).to_dict(), "val": val,
              "autoencoders_val": self.ae_meta.get("val", {}),

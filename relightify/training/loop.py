@@ -4,11 +4,12 @@ checkpoints.
 A stage (``autoencoders.AutoencoderStage``, ``diffusion.DiffusionStage``) provides the
 networks and one training step; the loop owns everything around it. Every ``checkpoint_every``
 steps (and at the end) the main process writes the stage's model file with its validation
-figures, then ``train_state.safetensors`` (what a restart continues from), ``log.csv``,
-``loss.png`` and ``val.csv``. A run killed at any moment and started again with the same
-command continues from its last checkpoint and ends with the same weights as a run never
-interrupted: every random draw of step s is seeded by (seed, s), the data order by (seed,
-epoch), and the learning rate is a function of s.
+figures, then ``log.csv``, ``loss.png``, ``val.csv`` and ``train_state.safetensors`` (what a
+restart continues from); a stage that names a ``best_metric`` also keeps the model of its
+lowest value so far (``model_best.safetensors`` for the diffusion stage). A run killed at any
+moment and started again with the same command continues from its last checkpoint and ends
+with the same weights as a run never interrupted: every random draw of step s is seeded by
+(seed, s), the data order by (seed, epoch), and the learning rate is a function of s.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,6 +38,7 @@ __all__ = [
     "Stage",
     "TrainCommon",
     "batch_indices",
+    "best_file",
     "lr_factor",
     "run_loop",
     "step_generator",
@@ -93,6 +96,11 @@ class Stage(Protocol):
     base_lrs: dict[str, float]
     """Peak learning rate of each optimizer in ``state.optimizers``."""
     loss_columns: list[str]
+    model_file: str
+    """The model checkpoint written in the run folder at every checkpoint."""
+    best_metric: str | None
+    """A validation figure (lower is better): the model of its lowest value so far is kept
+    as ``best_file(model_file)``; None keeps none."""
 
     def train_step(self, step: int) -> dict[str, float]:
         """One optimizer step; this process's mean losses."""
@@ -101,6 +109,12 @@ class Stage(Protocol):
     def checkpoint(self, step: int, meta: dict) -> dict[str, float]:
         """Write the model file (main process only); returns its validation figures."""
         ...
+
+
+def best_file(model_file: str) -> str:
+    """``model.safetensors`` -> ``model_best.safetensors``."""
+    stem, _, suffix = model_file.partition(".")
+    return f"{stem}_best.{suffix}"
 
 
 def config_dict(cfg) -> dict:
@@ -157,9 +171,11 @@ def run_loop(stage: Stage, cfg, rt: Runtime, out: Path, total: int, every: int) 
         with atomic_path(out / "config.json") as tmp:
             tmp.write_text(json.dumps(resolved, indent=1, sort_keys=True))
     start, train_s, wall_s = 0, 0.0, 0.0
+    best = {"value": math.inf, "step": 0}
     if (out / STATE_FILE).is_file():
         meta = load_train_state(out / STATE_FILE, stage.state)
         start, train_s, wall_s = meta["step"], meta["train_seconds"], meta["wall_seconds"]
+        best = dict(meta.get("best", best))
     log = CsvLog(out / "log.csv", keep_until_step=start)
     val_log = CsvLog(out / "val.csv", keep_until_step=start)
     bar = tqdm(total=total, initial=start, desc=stage.name, unit="it", dynamic_ncols=True,
@@ -189,7 +205,7 @@ def run_loop(stage: Stage, cfg, rt: Runtime, out: Path, total: int, every: int) 
         if done % every == 0 or done == total:
             wall = wall_s + time.perf_counter() - t_wall
             if rt.is_main:
-                _checkpoint(stage, rt, out, done, resolved, train_s, wall, log, val_log)
+                _checkpoint(stage, out, done, resolved, train_s, wall, log, val_log, best)
             rt.barrier()
     bar.close()
     wall_s += time.perf_counter() - t_wall
@@ -197,11 +213,18 @@ def run_loop(stage: Stage, cfg, rt: Runtime, out: Path, total: int, every: int) 
             "wall_seconds": wall_s}  # fmt: skip
 
 
-def _checkpoint(stage, rt, out, step, resolved, train_s, wall_s, log, val_log) -> None:
+def _checkpoint(stage, out, step, resolved, train_s, wall_s, log, val_log, best) -> None:
+    """Model file (and its copy as the best so far), then logs, then the train state: whatever
+    a kill interrupts, the state a restart finds is never newer than the logs it truncates
+    back to, nor than the best model it remembers."""
     meta = {"config": resolved, "step": step, "train_seconds": train_s, "wall_seconds": wall_s}
-    """Model file, then logs, then the train state: whatever a kill interrupts, the state a
-    restart finds is never newer than the logs it truncates back to."""
     val = stage.checkpoint(step, meta)
+    if stage.best_metric is not None and val[stage.best_metric] < best["value"]:
+        best.update(value=val[stage.best_metric], step=step)
+        model = out / stage.model_file
+        with atomic_path(out / best_file(stage.model_file)) as tmp:
+            shutil.copyfile(model, tmp)
+    meta["best"] = dict(best)
     val_log.append({"step": step, **val})
     val_log.write()
     log.write()
