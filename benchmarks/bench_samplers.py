@@ -81,21 +81,48 @@ def time_run(model, name: str, params, constraint, device, seed: int = 0) -> tup
 
 
 def step_ratio(model, constraint, device, steps: int, repeats: int) -> dict:
-    """Median over rounds of (time of `steps` MCG+DDIM steps) / (time of `steps` DDIM steps)."""
+    """Median over rounds of (time of `steps` MCG+DDIM steps) / (time of `steps` DDIM steps).
+    The two alternate within each round, and which goes first alternates between rounds, so
+    that a slow spell of a shared machine lands on both."""
     mcg = algorithm("mcg_ddim").Params(num_steps=steps)
     ddim = algorithm("ddim").Params(num_steps=steps)
     time_run(model, "mcg_ddim", algorithm("mcg_ddim").Params(num_steps=2), constraint, device)
+    time_run(model, "ddim", algorithm("ddim").Params(num_steps=2), None, device)
     rounds = []
     for r in range(repeats):
-        t_mcg, _ = time_run(model, "mcg_ddim", mcg, constraint, device, seed=r)
-        t_ddim, _ = time_run(model, "ddim", ddim, None, device, seed=r)
-        rounds.append((t_mcg / steps, t_ddim / steps))
+        runs = {}
+        for name in ("mcg_ddim", "ddim") if r % 2 == 0 else ("ddim", "mcg_ddim"):
+            params, c = (mcg, constraint) if name == "mcg_ddim" else (ddim, None)
+            runs[name] = time_run(model, name, params, c, device, seed=r)[0] / steps
+        rounds.append((runs["mcg_ddim"], runs["ddim"]))
     ratios = [a / b for a, b in rounds]
     return {
         "mcg_step_s": statistics.median(a for a, _ in rounds),
         "ddim_step_s": statistics.median(b for _, b in rounds),
         "ratio": statistics.median(ratios),
         "ratios": ratios,
+    }
+
+
+def layout_speedup(model, constraint, device, steps: int, repeats: int) -> dict:
+    """Step times with the UNet in NCHW (contiguous) over NHWC (channels_last, the model's
+    default), rounds alternating between the two layouts; > 1 means NHWC is faster."""
+    figures: dict[str, list[tuple[float, float]]] = {"nchw": [], "nhwc": []}
+    formats = {"nchw": torch.contiguous_format, "nhwc": torch.channels_last}
+    try:
+        for r in range(repeats):
+            for name in ("nchw", "nhwc") if r % 2 == 0 else ("nhwc", "nchw"):
+                model.set_memory_format(formats[name])
+                x = step_ratio(model, constraint, device, steps, 1)
+                figures[name].append((x["mcg_step_s"], x["ddim_step_s"]))
+    finally:
+        model.set_memory_format(torch.channels_last)
+    med = {k: [statistics.median(col) for col in zip(*v, strict=True)] for k, v in figures.items()}
+    return {
+        "mcg_step_s": {k: v[0] for k, v in med.items()},
+        "ddim_step_s": {k: v[1] for k, v in med.items()},
+        "mcg_speedup": med["nchw"][0] / med["nhwc"][0],
+        "ddim_speedup": med["nchw"][1] / med["nhwc"][1],
     }
 
 
@@ -116,8 +143,8 @@ def main() -> None:
     ap.add_argument("--preset", default="compact", choices=["tiny", "compact", "paper"])
     ap.add_argument("--checkpoint", type=Path, default=None)
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
-    ap.add_argument("--ratio-steps", type=int, default=100)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--ratio-steps", type=int, default=50, help="steps per timed run")
+    ap.add_argument("--repeats", type=int, default=15, help="rounds of the step ratio")
     ap.add_argument("--ratio-only", action="store_true", help="only the MCG / DDIM step ratio")
     ap.add_argument("--quick", action="store_true", help="a tenth of the sampler steps")
     ap.add_argument("--json", type=Path, default=None, help="also write the figures here")
@@ -145,6 +172,13 @@ def main() -> None:
         f" MCG step {ratio['mcg_step_s'] * 1e3:.1f} ms, DDIM step {ratio['ddim_step_s'] * 1e3:.1f}"
         " ms. Goal: at most 2.0."
     )
+    layout = layout_speedup(model, constraint, device, args.ratio_steps, max(3, args.repeats // 3))
+    ms = {k: {f: v * 1e3 for f, v in layout[f"{k}_step_s"].items()} for k in ("ddim", "mcg")}
+    print(
+        f"UNet layout NHWC (default) vs NCHW: DDIM step {ms['ddim']['nhwc']:.1f} vs"
+        f" {ms['ddim']['nchw']:.1f} ms ({layout['ddim_speedup']:.2f}x), MCG step"
+        f" {ms['mcg']['nhwc']:.1f} vs {ms['mcg']['nchw']:.1f} ms ({layout['mcg_speedup']:.2f}x)."
+    )
     per_call = {k: v["seconds"] / v["calls"] for k, v in rows.items()}
     if rows:
         print(
@@ -160,7 +194,7 @@ def main() -> None:
         print(f"Paper preset on {gpu['card']}: MCG+DDIM, 200 steps, {gpu['mcg_ddim_200_s']:.1f} s.")
     if args.json:
         record = {"model": source, "threads": args.threads, "algorithms": rows, "step_ratio": ratio,
-                  "gpu": gpu, "inpainting": list(INPAINTING)}  # fmt: skip
+                  "layout": layout, "gpu": gpu, "inpainting": list(INPAINTING)}  # fmt: skip
         args.json.write_text(json.dumps(record, indent=2))
 
 

@@ -217,8 +217,18 @@ class LatentModel(nn.Module):
         self.schedule = schedule
         self.schedule_spec = dict(schedule_spec)
         self.meta = dict(meta or {})
+        self.set_memory_format(torch.channels_last)
         self.requires_grad_(False)
         self.eval()
+
+    def set_memory_format(self, memory_format: torch.memory_format) -> LatentModel:
+        """The layout the UNet runs in: ``torch.channels_last`` (NHWC, the default) or
+        ``torch.contiguous_format``. On CPU, NHWC sends the batch-1 convolutions of the compact
+        UNet to oneDNN instead of im2col; ``benchmarks/bench_samplers.py`` measures both.
+        Checkpoints are written contiguous either way."""
+        self.memory_format = memory_format
+        self.unet.to(memory_format=memory_format)
+        return self
 
     @property
     def res(self) -> int:
@@ -250,7 +260,8 @@ class LatentModel(nn.Module):
         t = torch.as_tensor(t, device=z_t.device, dtype=torch.long)
         if t.ndim == 0:
             t = t.expand(z_t.shape[0])
-        return eps_from_output(self.unet(z_t, t).sample, z_t, t, self.schedule, self.unet_output)
+        out = self.unet(z_t.contiguous(memory_format=self.memory_format), t).sample
+        return eps_from_output(out.contiguous(), z_t, t, self.schedule, self.unet_output)
 
     # ------------------------------------------------------------------ construction and I/O
 

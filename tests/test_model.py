@@ -153,3 +153,23 @@ def test_eps_skip_output_of_the_v_target_is_the_true_noise(model):
     v = a.sqrt() * eps - (1 - a).sqrt() * z0
     torch.testing.assert_close(eps_from_output(v, z_t, t, model.schedule, "eps_skip"), eps)
     assert eps_from_output(v, z_t, t, model.schedule, "eps") is v
+
+
+def test_unet_layouts_agree_and_checkpoints_do_not_depend_on_them(tmp_path):
+    """NHWC (the default) and NCHW are the same network: eps and its input gradient agree to
+    float rounding, and the written checkpoint is byte-identical."""
+    model = LatentModel.random(preset="tiny", seed=3)
+    g = torch.Generator().manual_seed(1)
+    z = torch.randn((2, *model.latent_shape), generator=g)
+    out = {}
+    for name, fmt in (("nhwc", torch.channels_last), ("nchw", torch.contiguous_format)):
+        model.set_memory_format(fmt)
+        zz = z.clone().requires_grad_(True)
+        eps = model.unet_eps(zz, torch.tensor([10, 900]))
+        (grad,) = torch.autograd.grad(eps.pow(2).sum(), zz)
+        model.save(tmp_path / f"{name}.safetensors")
+        out[name] = eps.detach(), grad
+    for a, b in zip(out["nhwc"], out["nchw"], strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+    files = [(tmp_path / f"{name}.safetensors").read_bytes() for name in out]
+    assert files[0] == files[1]
