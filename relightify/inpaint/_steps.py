@@ -14,13 +14,19 @@ Code name -> paper symbol (Relightify Eq. 9a-9f; DDPM: Ho et al. 2020; DDIM: Son
 Levels come as a descending list ``[t_{N-1}, ..., t_0, -1]``: all T levels, or a strided
 subset for fewer steps. A step between non-adjacent levels uses the betas of the strided chain,
 ``1 - a_t / a_s`` (Nichol and Dhariwal 2021, Sec. 4), so that one function serves both.
+
+The loops are here too, so that a sampler module holds only its Params and its reverse step:
+``run_chain`` walks the levels with a ``Step`` and reports each through ``report_step``;
+``run_prior`` (ddpm, ddim) and ``run_mcg`` (mcg, mcg_ddim) build that step from a ``Reverse``;
+score_sde steps with ``replacement_step``, and RePaint walks its own path with it.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from itertools import pairwise
+from typing import Literal, Protocol
 
 import torch
 
@@ -204,17 +210,19 @@ def replacement_step(
     s: int,
     constraint: Constraint | None,
     generator: torch.Generator,
-) -> tuple[torch.Tensor, Prediction]:
+) -> tuple[torch.Tensor, Prediction, dict]:
     """Score-SDE-style step (Eq. 9 without the gradient term): ancestral reverse step of all
-    channels (Eq. 9a), then the known part pasted at level s (Eq. 9b, 9e). Without a
-    constraint this is the plain DDPM step."""
+    channels (Eq. 9a), then the known part pasted at level s (Eq. 9b, 9e), and the figures to
+    report (the residual, None without a constraint). Without a constraint this is the plain
+    DDPM step."""
     pred = predict(denoiser, z_t, t, constraint)
     z_unknown = ddpm_step(schedule, z_t, t, s, pred.eps, generator)
-    return paste_known(schedule, z_unknown, s, constraint, generator), pred
+    z_s = paste_known(schedule, z_unknown, s, constraint, generator)
+    return z_s, pred, {"residual": pred.residual}
 
 
 Reverse = Callable[[torch.Tensor, int, int, Prediction], torch.Tensor]
-"""(z_t, t, s, prediction) -> z_s^unknown: the reverse step an MCG variant is built on."""
+"""(z_t, t, s, prediction) -> z_s^unknown: the reverse step a sampler is built on."""
 
 
 def mcg_step(
@@ -224,18 +232,14 @@ def mcg_step(
     z_t: torch.Tensor,
     t: int,
     s: int,
-    constraint: Constraint | None,
+    constraint: Constraint,
     step_size: float,
     norm: Norm,
     generator: torch.Generator,
 ) -> tuple[torch.Tensor, Prediction, dict]:
     """One MCG step z_t -> z_s, Eq. 9a-9f, and the figures to report (residual and effective
     alpha). The last line is Eq. 9e and 9f at once: (1 - M) covers the unknown texture and
-    every unobserved channel (the reflectance maps). Without a constraint: the plain reverse
-    step, no gradient."""
-    if constraint is None:
-        pred = predict(denoiser, z_t, t, None)
-        return reverse(z_t, t, s, pred), pred, {}
+    every unobserved channel (the reflectance maps)."""
     pred = predict_with_gradient(denoiser, z_t, t, constraint, norm)  # Eq. 9c, 9d
     z_unknown = reverse(z_t, t, s, pred)  # Eq. 9a
     z_s = paste_known(schedule, z_unknown - step_size * pred.grad, s, constraint, generator)
@@ -251,7 +255,91 @@ def effective_step(pred: Prediction, step_size: float, norm: Norm) -> torch.Tens
     return step_size / (2.0 * pred.residual.clamp_min(torch.finfo(pred.residual.dtype).tiny))
 
 
-def report(callback: Callback | None, **info) -> None:
-    """Hand one step's figures to the callback (the samplers never print or write)."""
+Step = Callable[[torch.Tensor, int, int], tuple[torch.Tensor, Prediction, dict]]
+"""(z_t, t, s) -> (z_s, the prediction at z_t, the step's own figures to report)."""
+
+
+def report_step(
+    callback: Callback | None,
+    step: int,
+    num_steps: int,
+    t: int,
+    t_next: int,
+    z: torch.Tensor,
+    pred: Prediction,
+    info: dict,
+) -> None:
+    """Hand one step's figures to the callback (the samplers never print or write):
+    {step, num_steps, t, t_next, z, z0_hat} and then the step's own (``info``)."""
     if callback is not None:
-        callback(info)
+        figures = dict(step=step, num_steps=num_steps, t=t, t_next=t_next, z=z, z0_hat=pred.z0_hat)
+        callback(figures | info)
+
+
+def run_chain(
+    schedule: NoiseSchedule,
+    num_steps: int | None,
+    z_T: torch.Tensor,
+    step: Step,
+    callback: Callback | None,
+) -> torch.Tensor:
+    """The loop of a sampler that walks straight down: z_T through ``levels(schedule,
+    num_steps)``, one ``step`` from each level to the next, each reported."""
+    lv = levels(schedule, num_steps)
+    z = z_T
+    for i, (t, s) in enumerate(pairwise(lv)):
+        z, pred, info = step(z, t, s)
+        report_step(callback, i, len(lv) - 1, t, s, z, pred, info)
+    return z
+
+
+def run_prior(
+    schedule: NoiseSchedule,
+    denoiser: Denoiser,
+    reverse: Reverse,
+    z_T: torch.Tensor,
+    num_steps: int | None,
+    callback: Callback | None,
+) -> torch.Tensor:
+    """Unconditional sampling: at every level a model call (no autograd), then ``reverse``."""
+
+    def step(z_t: torch.Tensor, t: int, s: int) -> tuple[torch.Tensor, Prediction, dict]:
+        pred = predict(denoiser, z_t, t, None)
+        return reverse(z_t, t, s, pred), pred, {}
+
+    return run_chain(schedule, num_steps, z_T, step, callback)
+
+
+class GradientParams(Protocol):
+    """What ``run_mcg`` reads of an MCG sampler's Params."""
+
+    @property
+    def num_steps(self) -> int | None: ...
+    @property
+    def step_size(self) -> float: ...
+    @property
+    def norm(self) -> Norm: ...
+
+
+def run_mcg(
+    schedule: NoiseSchedule,
+    denoiser: Denoiser,
+    reverse: Reverse,
+    z_T: torch.Tensor,
+    constraint: Constraint | None,
+    params: GradientParams,
+    generator: torch.Generator,
+    callback: Callback | None,
+) -> torch.Tensor:
+    """MCG (Eq. 9) built on ``reverse``: ``mcg_step`` at every level, reported with the
+    residual and the effective alpha. Without a constraint (None or empty): ``run_prior``,
+    no gradient."""
+    constraint = active(constraint, z_T)
+    if constraint is None:
+        return run_prior(schedule, denoiser, reverse, z_T, params.num_steps, callback)
+    alpha, norm = params.step_size, params.norm
+
+    def step(z_t: torch.Tensor, t: int, s: int) -> tuple[torch.Tensor, Prediction, dict]:
+        return mcg_step(schedule, denoiser, reverse, z_t, t, s, constraint, alpha, norm, generator)
+
+    return run_chain(schedule, params.num_steps, z_T, step, callback)

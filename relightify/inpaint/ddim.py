@@ -12,7 +12,6 @@ Code name -> paper symbol (DDIM):
 from __future__ import annotations
 
 from dataclasses import dataclass
-from itertools import pairwise
 
 import torch
 
@@ -52,12 +51,8 @@ def sample(
     None or empty. callback gets {step, num_steps, t, t_next, z, z0_hat} after each step."""
     _steps.require_unconditional(constraint, "ddim")
     params = params or Params()
-    lv = _steps.levels(schedule, params.num_steps)
-    z = z_T
-    for i, (t, s) in enumerate(pairwise(lv)):
-        pred = _steps.predict(denoiser, z, t, None)
-        z = _steps.ddim_step(schedule, z, t, s, pred.eps, pred.z0_hat, params.eta, generator)
-        _steps.report(
-            callback, step=i, num_steps=len(lv) - 1, t=t, t_next=s, z=z, z0_hat=pred.z0_hat
-        )
-    return z
+
+    def reverse(z_t: torch.Tensor, t: int, s: int, pred: _steps.Prediction) -> torch.Tensor:
+        return _steps.ddim_step(schedule, z_t, t, s, pred.eps, pred.z0_hat, params.eta, generator)
+
+    return _steps.run_prior(schedule, denoiser, reverse, z_T, params.num_steps, callback)

@@ -11,7 +11,6 @@ Code name -> paper symbol (DDPM):
 from __future__ import annotations
 
 from dataclasses import dataclass
-from itertools import pairwise
 
 import torch
 
@@ -49,11 +48,8 @@ def sample(
     None or empty. callback gets {step, num_steps, t, t_next, z, z0_hat} after each step."""
     _steps.require_unconditional(constraint, "ddpm")
     params = params or Params()
-    lv = _steps.levels(schedule, params.num_steps)
-    z = z_T
-    for i, (t, s) in enumerate(pairwise(lv)):
-        z, pred = _steps.replacement_step(schedule, denoiser, z, t, s, None, generator)
-        _steps.report(
-            callback, step=i, num_steps=len(lv) - 1, t=t, t_next=s, z=z, z0_hat=pred.z0_hat
-        )
-    return z
+
+    def reverse(z_t: torch.Tensor, t: int, s: int, pred: _steps.Prediction) -> torch.Tensor:
+        return _steps.ddpm_step(schedule, z_t, t, s, pred.eps, generator)
+
+    return _steps.run_prior(schedule, denoiser, reverse, z_T, params.num_steps, callback)

@@ -32,7 +32,6 @@ so memory does not grow with the number of steps.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from itertools import pairwise
 
 import torch
 
@@ -76,34 +75,8 @@ def sample(
     step_size (B,): the effective alpha for the squared loss} after each step. Without a
     constraint this is ancestral DDPM sampling."""
     params = params or Params()
-    constraint = _steps.active(constraint, z_T)
-    lv = _steps.levels(schedule, params.num_steps)
-    z = z_T
 
     def reverse(z_t: torch.Tensor, t: int, s: int, pred: _steps.Prediction) -> torch.Tensor:
         return _steps.ddpm_step(schedule, z_t, t, s, pred.eps, generator)
 
-    for i, (t, s) in enumerate(pairwise(lv)):
-        z, pred, info = _steps.mcg_step(
-            schedule,
-            denoiser,
-            reverse,
-            z,
-            t,
-            s,
-            constraint,
-            params.step_size,
-            params.norm,
-            generator,
-        )
-        _steps.report(
-            callback,
-            step=i,
-            num_steps=len(lv) - 1,
-            t=t,
-            t_next=s,
-            z=z,
-            z0_hat=pred.z0_hat,
-            **info,
-        )
-    return z
+    return _steps.run_mcg(schedule, denoiser, reverse, z_T, constraint, params, generator, callback)

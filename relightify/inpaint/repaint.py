@@ -107,16 +107,7 @@ def sample(
         if b > a:
             z = _steps.renoise(schedule, z, t, s, generator)
             continue
-        z, pred = _steps.replacement_step(schedule, denoiser, z, t, s, constraint, generator)
-        _steps.report(
-            callback,
-            step=step,
-            num_steps=total,
-            t=t,
-            t_next=s,
-            z=z,
-            z0_hat=pred.z0_hat,
-            residual=pred.residual,
-        )
+        z, pred, info = _steps.replacement_step(schedule, denoiser, z, t, s, constraint, generator)
+        _steps.report_step(callback, step, total, t, s, z, pred, info)
         step += 1
     return z

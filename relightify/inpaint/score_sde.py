@@ -18,7 +18,6 @@ joint score at a noised copy of the known part): it is not exact even for Gaussi
 from __future__ import annotations
 
 from dataclasses import dataclass
-from itertools import pairwise
 
 import torch
 
@@ -56,18 +55,8 @@ def sample(
     constraint.known. callback gets {step, num_steps, t, t_next, z, z0_hat, residual (B,)}."""
     params = params or Params()
     constraint = _steps.active(constraint, z_T)
-    lv = _steps.levels(schedule, params.num_steps)
-    z = z_T
-    for i, (t, s) in enumerate(pairwise(lv)):
-        z, pred = _steps.replacement_step(schedule, denoiser, z, t, s, constraint, generator)
-        _steps.report(
-            callback,
-            step=i,
-            num_steps=len(lv) - 1,
-            t=t,
-            t_next=s,
-            z=z,
-            z0_hat=pred.z0_hat,
-            residual=pred.residual,
-        )
-    return z
+
+    def step(z_t: torch.Tensor, t: int, s: int) -> tuple[torch.Tensor, _steps.Prediction, dict]:
+        return _steps.replacement_step(schedule, denoiser, z_t, t, s, constraint, generator)
+
+    return _steps.run_chain(schedule, params.num_steps, z_T, step, callback)
