@@ -31,6 +31,10 @@ class NoiseSchedule:
         if b.ndim != 1 or len(b) < 1 or (b <= 0).any() or (b >= 1).any():
             raise ValueError("betas must be a non-empty 1-D array in (0, 1)")
         object.__setattr__(self, "betas", b)
+        # alpha_bar with 1.0 appended (index -1), and its torch copies per (dtype, device):
+        # the samplers look levels up several times per step.
+        object.__setattr__(self, "_table", np.concatenate([np.cumprod(1.0 - b), [1.0]]))
+        object.__setattr__(self, "_tables", {})
 
     @property
     def num_steps(self) -> int:
@@ -44,9 +48,12 @@ class NoiseSchedule:
     def alpha_bar(self, t: torch.Tensor | int, like: torch.Tensor) -> torch.Tensor:
         """alpha_bar at integer timesteps t (scalar or (B,)), shaped to broadcast with ``like``
         (B, ...) and of its dtype and device. t = -1 means alpha_bar = 1 (no noise)."""
-        table = torch.as_tensor(
-            np.concatenate([self.alphas_cumprod, [1.0]]), dtype=like.dtype, device=like.device
-        )
+        key = (like.dtype, like.device)
+        table = self._tables.get(key)
+        if table is None:
+            table = self._tables[key] = torch.as_tensor(
+                self._table, dtype=like.dtype, device=like.device
+            )
         t = torch.as_tensor(t, device=like.device, dtype=torch.long)
         a = table[t]  # index -1 picks the appended 1.0
         return a.reshape(-1, *([1] * (like.ndim - 1))) if a.ndim else a
