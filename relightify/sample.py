@@ -60,14 +60,18 @@ class SampleConfig:
     """PNG, white (> 0.5) where the partial texture is observed, its size."""
     known_normals: Path | None = None
     """Optional normals map ((n + 1) / 2 PNG) observed everywhere, e.g. from a 3DMM fit."""
+    layout_mask: Path | None = None
+    """PNG, white on the UV layout's face region; holes are filled only inside it before
+    encoding. Default: the shipped face model's layout at the model's size."""
     unconditional: int = 0
     """N > 0: write N samples of the prior instead of a completion."""
     algorithm: Algorithm | None = None
     """Sampler; default mcg for a completion, ddpm for the prior."""
     steps: int | None = None
     """Reverse steps; default: the algorithm's (T, or 200 for ddim and mcg_ddim)."""
-    step_size: float = 1.0
-    """MCG's alpha (for norm l2: the step along the normalised gradient)."""
+    step_size: float | None = None
+    """MCG's alpha (for norm l2: the step along the normalised gradient); default: the
+    algorithm's."""
     norm: Literal["l2", "squared"] = "l2"
     """MCG's loss: l2 = ||r|| (official MCG code), squared = ||r||^2 (Eq. 9d)."""
     eta: float = 0.0
@@ -103,7 +107,9 @@ def _check_config(cfg: SampleConfig) -> str:
     """Validate the mode and return the algorithm's name."""
     if cfg.unconditional < 0:
         raise ValueError(f"--unconditional must be >= 0, got {cfg.unconditional}")
-    if cfg.unconditional and (cfg.partial or cfg.known_mask or cfg.known_normals):
+    if cfg.unconditional and (
+        cfg.partial or cfg.known_mask or cfg.known_normals or cfg.layout_mask
+    ):
         raise ValueError("--unconditional samples the prior; it takes no --partial/--known-mask")
     if not cfg.unconditional and (cfg.partial is None or cfg.known_mask is None):
         raise ValueError("give --partial and --known-mask (a completion) or --unconditional N")
@@ -127,15 +133,23 @@ def _read_rgb(path: Path, res: int, what: str) -> np.ndarray:
     return data[..., :3]
 
 
-def _read_mask(path: Path, res: int) -> np.ndarray:
+def _read_mask(path: Path, res: int, what: str = "known mask") -> np.ndarray:
     data = read_png(path)
     if data.shape[:2] != (res, res):
         raise ValueError(
-            f"{path}: known mask is {data.shape[1]}x{data.shape[0]}; the partial texture and"
+            f"{path}: {what} is {data.shape[1]}x{data.shape[0]}; the partial texture and"
             f" the model are {res}x{res}"
         )
     grey = data[..., :1] if data.shape[2] <= 2 else data[..., :3].max(-1, keepdims=True)
     return grey[..., 0] > 0.5
+
+
+def _layout(cfg: SampleConfig, res: int) -> np.ndarray:
+    if cfg.layout_mask is not None:
+        return _read_mask(cfg.layout_mask, res, "layout mask")
+    from datagen.face_model import FaceModel
+
+    return FaceModel.default().face_mask_texture(res)
 
 
 def _to_model(image: np.ndarray) -> torch.Tensor:
@@ -214,9 +228,10 @@ def _complete(cfg: SampleConfig, model, name: str, params) -> dict:
         a, b = model.map_channels["normals"]
         maps[:, a:b] = _to_model(_read_rgb(cfg.known_normals, res, "normals map"))
         observed["normals"] = torch.ones(1, 1, res, res)
+    layout = torch.from_numpy(_layout(cfg, res))[None, None].float()
     device = torch.device(cfg.device)
     constraint = encode_partial(
-        model, maps.to(device), {k: v.to(device) for k, v in observed.items()}
+        model, maps.to(device), {k: v.to(device) for k, v in observed.items()}, layout.to(device)
     )
     z0, counter, seconds, residuals = _sample(model, name, params, constraint, 1, cfg)
     with torch.no_grad():

@@ -6,6 +6,7 @@ from __future__ import annotations
 import pytest
 import torch
 
+from relightify.denoiser import EpsDenoiser
 from relightify.inpaint import Constraint
 from relightify.inpaint.latent_constraint import (
     downsample_known_mask,
@@ -95,6 +96,51 @@ def test_encode_partial_texture_only(model: LatentModel) -> None:
     full = model.encode(prepared)
     m = c.known_mask.bool()
     assert torch.allclose(c.known[m], full[m], atol=1e-5)
+
+
+def test_encode_partial_fills_only_inside_the_layout(model: LatentModel) -> None:
+    res = model.res
+    maps = torch.rand(2, 10, res, res) * 2 - 1
+    layout = torch.zeros(1, 1, res, res)
+    layout[..., 2:-2, 3:-3] = 1
+    known = layout.clone()
+    known[..., :, res // 2 :] = 0
+    c = encode_partial(model, maps, {"texture": known}, layout_mask=layout)
+    prepared = torch.zeros_like(maps)
+    filled = fill_holes(maps[:, :3], known)
+    prepared[:, :3] = torch.where(layout > 0.5, filled, maps[:, :3])
+    m = c.known_mask.bool()
+    assert torch.allclose(c.known[m], model.encode(prepared)[m], atol=1e-5)
+    with pytest.raises(ValueError, match="layout_mask is"):
+        encode_partial(model, maps, {"texture": known}, layout_mask=layout[..., 1:, :])
+
+
+def test_layout_fill_keeps_known_latents_of_the_trained_model() -> None:
+    """On the committed checkpoint, a texture of its own prior (black outside the face, like
+    its training maps) half observed: the known latents with the fill kept to the layout are
+    close to the full texture's, and much closer than with the background filled too."""
+    from datagen.face_model import FaceModel
+    from relightify.inpaint import algorithm
+
+    model = LatentModel.from_checkpoint()
+    res = model.res
+    g = torch.Generator().manual_seed(0)
+    z_T = torch.randn(2, *model.latent_shape, generator=g)
+    den = EpsDenoiser(model.unet_eps, model.schedule)
+    ddim = algorithm("ddim")
+    z = ddim.sample(den, z_T, model.schedule, None, ddim.Params(num_steps=20), generator=g)
+    with torch.no_grad():
+        maps = model.decode(z)
+        full = model.encode(maps)
+    layout = torch.from_numpy(FaceModel.default().face_mask_texture(res)).float()[None, None]
+    known = layout.clone()
+    known[..., :, int(0.6 * res) :] = 0
+    errors = {}
+    for name, lay in (("layout", layout), ("everywhere", None)):
+        c = encode_partial(model, maps, {"texture": known}, layout_mask=lay)
+        m = c.known_mask.bool()
+        errors[name] = float((c.known[m] - full[m]).pow(2).mean())
+    assert errors["layout"] < 0.05 and errors["layout"] < errors["everywhere"] / 5, errors
 
 
 def test_encode_partial_texture_and_normals(model: LatentModel) -> None:

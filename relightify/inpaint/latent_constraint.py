@@ -5,7 +5,14 @@ Latent inpainting leaks at the mask border unless three things are done (see FAC
 1. the known mask goes from UV to latent resolution *conservatively*: a latent cell counts as
    known only when every texel it covers is known (``downsample_known_mask``);
 2. the partial map is hole-filled before encoding (``fill_holes``): zeros in the holes would
-   bleed into the latents of border cells through the encoder's receptive field;
+   bleed into the latents of border cells through the encoder's receptive field. Holes are
+   the unknown texels *of the UV layout's face region* (``layout_mask``): outside it the map
+   is kept as given, which is what the autoencoder saw in training (the texture is black
+   there). Filling the background too makes the encoder's input unlike any training map, and
+   that corrupts the known cells themselves: on the compact checkpoint and the default
+   dataset's val split, the known texture latents were then off by an MSE of 0.94 (latents of
+   unit variance) and decoded to 18.3 dB on the known texels, against 0.004 and 31.6 dB with
+   the fill kept to the face (31.8 dB for the full texture encoded);
 3. after decoding, the observed texels can be pasted back (``paste_observed``), since the
    autoencoder does not reproduce them exactly.
 
@@ -93,21 +100,43 @@ def _check_groups(model: LatentCodec, observed: Mapping[str, torch.Tensor], maps
 
 
 def encode_partial(
-    model: LatentCodec, maps: torch.Tensor, observed: Mapping[str, torch.Tensor]
+    model: LatentCodec,
+    maps: torch.Tensor,
+    observed: Mapping[str, torch.Tensor],
+    layout_mask: torch.Tensor | None = None,
 ) -> Constraint:
     """maps (B, 10, H, W) in [-1, 1], observed {group: known_mask (B|1, 1, H, W)} -> the latent
     constraint: hole-filled observed maps encoded, known where the latent cell is fully known
     (and only in the observed groups' latent channels). Unobserved maps are ignored (each
-    latent group comes from its own autoencoder, so their contents do not matter)."""
+    latent group comes from its own autoencoder, so their contents do not matter).
+
+    layout_mask (B|1, 1, H, W): the UV layout's face region (``FaceModel.face_mask_texture``,
+    the dataset's ``face_mask``); holes are filled only inside it and the maps are kept as
+    given outside (see the module notes: pass it whenever the layout has a background). None:
+    the whole map is the layout."""
     if maps.ndim != 4 or maps.shape[1] != 10 or maps.shape[-1] != model.res:
         raise ValueError(f"maps must be (B, 10, {model.res}, {model.res}), got {tuple(maps.shape)}")
     _check_groups(model, observed, maps)
+    if layout_mask is not None:
+        if (
+            layout_mask.ndim != 4
+            or layout_mask.shape[1] != 1
+            or layout_mask.shape[-2:] != maps.shape[-2:]
+        ):
+            raise ValueError(
+                f"layout_mask is {tuple(layout_mask.shape)}; expected (B|1, 1, {maps.shape[-2]},"
+                f" {maps.shape[-1]}) like the maps"
+            )
+        inside = (layout_mask > 0.5).expand(maps.shape[0], 1, *maps.shape[-2:])
     factor = model.res // model.latent_shape[-1]
     prepared = torch.zeros_like(maps)
     latent_mask = torch.zeros(maps.shape[0], *model.latent_shape, dtype=maps.dtype)
     for name, m in observed.items():
         a, b = model.map_channels[name]
-        prepared[:, a:b] = fill_holes(maps[:, a:b], m)
+        filled = fill_holes(maps[:, a:b], m)
+        prepared[:, a:b] = (
+            filled if layout_mask is None else torch.where(inside, filled, maps[:, a:b])
+        )
         la, lb = model.latent_channels[name]
         latent_mask[:, la:lb] = downsample_known_mask(m.expand(maps.shape[0], -1, -1, -1), factor)
     if not latent_mask.any():
