@@ -68,40 +68,52 @@ def sync(device: torch.device) -> None:
         torch.cuda.synchronize()
 
 
-def time_run(model, name: str, params, constraint, device, seed: int = 0) -> tuple[float, int]:
-    """(seconds, model calls) of one completion."""
+def time_run(
+    model, name: str, params, constraint, device, seed: int = 0, step_times: list | None = None
+) -> tuple[float, int]:
+    """(seconds, model calls) of one completion; ``step_times`` collects each step's seconds
+    (from the sampler's callback, which runs after every step)."""
     den = CountingDenoiser(EpsDenoiser(model.unet_eps, model.schedule))
     g = torch.Generator(device=device).manual_seed(seed)
     z_T = torch.randn(1, *model.latent_shape, generator=g, device=device)
+    marks: list[float] = []
+
+    def callback(_info: dict) -> None:
+        sync(device)
+        marks.append(time.perf_counter())
+
     sync(device)
     t0 = time.perf_counter()
-    algorithm(name).sample(den, z_T, model.schedule, constraint, params, generator=g)
+    algorithm(name).sample(den, z_T, model.schedule, constraint, params, generator=g,
+                           callback=callback if step_times is not None else None)  # fmt: skip
     sync(device)
-    return time.perf_counter() - t0, den.calls
+    seconds = time.perf_counter() - t0
+    if step_times is not None:
+        step_times.extend(b - a for a, b in zip([t0, *marks[:-1]], marks, strict=True))
+    return seconds, den.calls
 
 
 def step_ratio(model, constraint, device, steps: int, repeats: int) -> dict:
-    """Median over rounds of (time of `steps` MCG+DDIM steps) / (time of `steps` DDIM steps).
-    The two alternate within each round, and which goes first alternates between rounds, so
-    that a slow spell of a shared machine lands on both."""
+    """One MCG+DDIM step over one DDIM step of the same UNet: the median of every timed MCG
+    step over the median of every timed DDIM step (``repeats`` runs of ``steps`` steps each,
+    the two alternating, which goes first alternating between rounds). Medians of single
+    steps shrug off the slow spells of a shared machine; the per-round ratios of total times
+    are reported too."""
     mcg = algorithm("mcg_ddim").Params(num_steps=steps)
     ddim = algorithm("ddim").Params(num_steps=steps)
     time_run(model, "mcg_ddim", algorithm("mcg_ddim").Params(num_steps=2), constraint, device)
     time_run(model, "ddim", algorithm("ddim").Params(num_steps=2), None, device)
+    per_step: dict[str, list[float]] = {"mcg_ddim": [], "ddim": []}
     rounds = []
     for r in range(repeats):
         runs = {}
         for name in ("mcg_ddim", "ddim") if r % 2 == 0 else ("ddim", "mcg_ddim"):
             params, c = (mcg, constraint) if name == "mcg_ddim" else (ddim, None)
-            runs[name] = time_run(model, name, params, c, device, seed=r)[0] / steps
-        rounds.append((runs["mcg_ddim"], runs["ddim"]))
-    ratios = [a / b for a, b in rounds]
-    return {
-        "mcg_step_s": statistics.median(a for a, _ in rounds),
-        "ddim_step_s": statistics.median(b for _, b in rounds),
-        "ratio": statistics.median(ratios),
-        "ratios": ratios,
-    }
+            runs[name] = time_run(model, name, params, c, device, r, per_step[name])[0]
+        rounds.append(runs["mcg_ddim"] / runs["ddim"])
+    mcg_s, ddim_s = (statistics.median(per_step[k]) for k in ("mcg_ddim", "ddim"))
+    return {"mcg_step_s": mcg_s, "ddim_step_s": ddim_s, "ratio": mcg_s / ddim_s,
+            "ratios": rounds}  # fmt: skip
 
 
 def layout_speedup(model, constraint, device, steps: int, repeats: int) -> dict:
@@ -168,7 +180,8 @@ def main() -> None:
     ratio = step_ratio(model, constraint, device, args.ratio_steps, args.repeats)
     print(
         f"\nMCG step / DDIM step (same UNet, {args.ratio_steps} steps x {args.repeats} rounds):"
-        f" {ratio['ratio']:.2f} (median; rounds {', '.join(f'{r:.2f}' for r in ratio['ratios'])});"
+        f" {ratio['ratio']:.2f} (median step over median step; per-round totals"
+        f" {', '.join(f'{r:.2f}' for r in ratio['ratios'])});"
         f" MCG step {ratio['mcg_step_s'] * 1e3:.1f} ms, DDIM step {ratio['ddim_step_s'] * 1e3:.1f}"
         " ms. Goal: at most 2.0."
     )

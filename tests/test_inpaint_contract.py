@@ -144,8 +144,8 @@ def test_shared_steps_agree(denoiser) -> None:
         run("mcg", denoiser, c, step_size=0.0), run("score_sde", denoiser, c, num_steps=None)
     )
     assert torch.allclose(
-        run("mcg_ddim", denoiser, c, eta=1.0, num_steps=6),
-        run("mcg", denoiser, c, num_steps=6),
+        run("mcg_ddim", denoiser, c, eta=1.0, num_steps=6, step_size=0.7),
+        run("mcg", denoiser, c, num_steps=6, step_size=0.7),
         atol=1e-5,
     )
     assert torch.equal(

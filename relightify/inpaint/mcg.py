@@ -19,9 +19,13 @@ Code name -> paper symbol (Relightify Eq. 9):
 Step-size convention. Eq. 9 differentiates the squared norm with a constant alpha. The
 official MCG code (and DPS) differentiate the non-squared norm ||r|| with step 1.0, which is
 the squared loss with alpha = step / (2 ||r||): the step no longer scales with the residual.
-Both are here; the default is the official one (norm="l2", step_size=1.0), since Eq. 9 gives
-no value of alpha and the squared form's useful alpha depends on the latent scale and the size
-of the known region. The callback reports the residual and the effective alpha every step.
+Both are here; the default is the official norm (norm="l2"), since Eq. 9 gives no value of
+alpha and the squared form's useful alpha depends on the latent scale and the size of the
+known region, with step_size 0.5 rather than the official 1.0: on the committed compact
+checkpoint (``benchmarks/tune_mcg_step.py --algorithm mcg``, 8 val subjects, the texture seen on
+62% or 45% of the face) 0.5 gave the best hidden texture (20.5 and 22.0 dB; 1.0: 19.7 and
+22.0; 0.1: 19.6 and 21.1) and the diffuse and specular albedo within 0.4 dB of the best
+setting. The callback reports the residual and the effective alpha every step.
 A constant alpha accumulates over the steps: on the Gaussian exactness test the best alpha
 (squared norm) is about 4 / N, and MCG is then close to exact (KL 0.003 at N = 200, 0.0015
 at 1000), while alpha 5x too large or too small is far off; scale alpha with 1 / N when N
@@ -47,7 +51,7 @@ __all__ = ["Params", "sample"]
 class Params:
     num_steps: int | None = None
     """Reverse steps; None: every level of the schedule (T, the paper's MCG)."""
-    step_size: float = 1.0
+    step_size: float = 0.5
     """alpha of Eq. 9e-9f (for norm="l2": the step along the normalised gradient)."""
     norm: _steps.Norm = "l2"
     """"l2": differentiate ||r|| (official MCG/DPS code); "squared": ||r||^2 (Eq. 9d)."""

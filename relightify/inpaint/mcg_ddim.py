@@ -12,8 +12,14 @@ Code name -> paper symbol (Relightify Eq. 9; DDIM: Song, Meng and Ermon 2021):
     step_size       alpha (Eq. 9e, 9f), applied once per DDIM step
     z               m . z_{T_s}^known + (1 - m) . (z_s^unknown - alpha grad) (9b, 9e, 9f)
 
-The step-size convention is the one of ``relightify.inpaint.mcg`` (default: the non-squared
-norm with step 1.0, as the official MCG code); see there. With deterministic steps (eta = 0)
+The step-size convention is the one of ``relightify.inpaint.mcg`` (the non-squared norm, as
+the official MCG code); see there. The default step, 0.5, was measured on the committed
+compact checkpoint (``benchmarks/tune_mcg_step.py``: 8 val subjects, the texture seen on 62% or
+45% of the face): against no gradient (step 0, the replacement method) it gains 4.8 and 7.2 dB
+on the hidden texture, 1.4 and 2.3 dB on the diffuse albedo and 0.4 and 1.0 dB on the specular
+albedo; 1.0 gains a further 0.1-0.2 dB on the texture and 0.2-0.5 dB on the specular albedo
+but loses 0.1 and 1.3 dB on the diffuse albedo; steps of 2 and more lose texture and diffuse
+albedo. With deterministic steps (eta = 0)
 the best constant alpha on the Gaussian exactness test is about 1.7 / N (squared norm), with
 eta = 1 (where this is strided MCG) about 4 / N. The known latent is pasted forward-diffused
 with fresh noise at every level, as in Eq. 9b, whatever eta is.
@@ -39,8 +45,9 @@ class Params:
     """N, the DDIM sub-sequence length (the paper's 200)."""
     eta: float = 0.0
     """eta of DDIM Eq. 16: 0 (default) deterministic DDIM; 1 makes this strided MCG."""
-    step_size: float = 1.0
-    """alpha of Eq. 9e-9f (for norm="l2": the step along the normalised gradient)."""
+    step_size: float = 0.5
+    """alpha of Eq. 9e-9f (for norm="l2": the step along the normalised gradient); 0.5 measured
+    best on the compact checkpoint (module notes)."""
     norm: _steps.Norm = "l2"
     """"l2": differentiate ||r|| (official MCG/DPS code); "squared": ||r||^2 (Eq. 9d)."""
 
