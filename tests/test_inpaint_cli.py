@@ -118,3 +118,14 @@ def test_missing_inputs(inputs, tmp_path, capsys) -> None:
     assert "--partial and --known-mask" in capsys.readouterr().err
     assert complete({**inputs, "partial": tmp_path / "nope.png"}, tmp_path) == 2
     assert "nope.png: no such file" in capsys.readouterr().err
+
+
+def test_layout_mask_is_read_and_checked(inputs, tmp_path, capsys) -> None:
+    assert (
+        complete(inputs, tmp_path / "ok", "--steps", "3", "--layout-mask", str(inputs["mask"])) == 0
+    )
+    assert (tmp_path / "ok" / "texture.png").is_file()
+    bad = tmp_path / "bad"
+    assert complete(inputs, bad, "--layout-mask", str(inputs["small_mask"])) == 2
+    assert "small_mask.png: layout mask is 8x8" in capsys.readouterr().err
+    assert not (bad / "texture.png").exists()
