@@ -42,8 +42,8 @@ class NoiseSchedule:
 
     @property
     def alphas_cumprod(self) -> np.ndarray:
-        """alpha_bar_t, (T,) float64, decreasing."""
-        return np.cumprod(1.0 - self.betas)
+        """alpha_bar_t, (T,) float64, decreasing (a copy)."""
+        return self._table[:-1].copy()
 
     def alpha_bar(self, t: torch.Tensor | int, like: torch.Tensor) -> torch.Tensor:
         """alpha_bar at integer timesteps t (scalar or (B,)), shaped to broadcast with ``like``

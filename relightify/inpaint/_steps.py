@@ -67,6 +67,21 @@ def check_num_steps(num_steps: int | None) -> None:
         raise ValueError(f"num_steps must be positive or None (all levels), got {num_steps}")
 
 
+@dataclass(frozen=True)
+class LevelParams:
+    """Params of a sampler whose only setting is how many levels it visits (ddpm, score_sde:
+    each module subclasses it as its own ``Params``)."""
+
+    num_steps: int | None = None
+    """Reverse steps; None: every level of the schedule (T); fewer: a strided chain."""
+
+    def __post_init__(self) -> None:
+        check_num_steps(self.num_steps)
+
+    def model_calls(self, schedule: NoiseSchedule) -> int:
+        return self.num_steps or schedule.num_steps
+
+
 def check_gradient_params(step_size: float, norm: str) -> None:
     if norm not in ("l2", "squared"):
         raise ValueError(f"norm must be 'l2' or 'squared', got {norm!r}")

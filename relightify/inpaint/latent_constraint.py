@@ -92,11 +92,15 @@ def _check_groups(model: LatentCodec, observed: Mapping[str, torch.Tensor], maps
             raise ValueError(
                 f"unknown map {name!r}; expected one of {', '.join(model.map_channels)}"
             )
-        if m.ndim != 4 or m.shape[1] != 1 or m.shape[-2:] != maps.shape[-2:]:
-            raise ValueError(
-                f"known mask of {name} is {tuple(m.shape)}; expected (B|1, 1,"
-                f" {maps.shape[-2]}, {maps.shape[-1]}) like the maps"
-            )
+        _check_mask(m, maps, f"known mask of {name}")
+
+
+def _check_mask(mask: torch.Tensor, maps: torch.Tensor, what: str) -> None:
+    if mask.ndim != 4 or mask.shape[1] != 1 or mask.shape[-2:] != maps.shape[-2:]:
+        raise ValueError(
+            f"{what} is {tuple(mask.shape)}; expected (B|1, 1, {maps.shape[-2]},"
+            f" {maps.shape[-1]}) like the maps"
+        )
 
 
 def encode_partial(
@@ -118,15 +122,7 @@ def encode_partial(
         raise ValueError(f"maps must be (B, 10, {model.res}, {model.res}), got {tuple(maps.shape)}")
     _check_groups(model, observed, maps)
     if layout_mask is not None:
-        if (
-            layout_mask.ndim != 4
-            or layout_mask.shape[1] != 1
-            or layout_mask.shape[-2:] != maps.shape[-2:]
-        ):
-            raise ValueError(
-                f"layout_mask is {tuple(layout_mask.shape)}; expected (B|1, 1, {maps.shape[-2]},"
-                f" {maps.shape[-1]}) like the maps"
-            )
+        _check_mask(layout_mask, maps, "layout_mask")
         inside = (layout_mask > 0.5).expand(maps.shape[0], 1, *maps.shape[-2:])
     factor = model.res // model.latent_shape[-1]
     prepared = torch.zeros_like(maps)

@@ -17,8 +17,6 @@ joint score at a noised copy of the known part): it is not exact even for Gaussi
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 
 from relightify.denoiser import Denoiser
@@ -29,16 +27,9 @@ from relightify.schedule import NoiseSchedule
 __all__ = ["Params", "sample"]
 
 
-@dataclass(frozen=True)
-class Params:
-    num_steps: int | None = None
-    """Reverse steps; None: every level of the schedule (T); fewer: a strided chain."""
-
-    def __post_init__(self) -> None:
-        _steps.check_num_steps(self.num_steps)
-
-    def model_calls(self, schedule: NoiseSchedule) -> int:
-        return self.num_steps or schedule.num_steps
+class Params(_steps.LevelParams):
+    """num_steps: reverse steps; None: every level of the schedule (T); fewer: a strided
+    chain."""
 
 
 def sample(
