@@ -2,7 +2,7 @@
 
 On one model (``--checkpoint``, else the compact default checkpoint if trained, else an
 untrained model of ``--preset``: the weights do not change the cost), with the same start
-noise and the same constraint (a synthetic partial texture, the left 60 % of the UV layout
+noise and the same problem (a synthetic partial texture, the left 60 % of the UV layout
 known), each algorithm completes one texture at the paper's sampler settings (T = 1000
 levels; MCG+DDIM N = 200; RePaint jump_length 10, jump_n_sample 10). Reported: wall time,
 model calls (counted by the harness) and seconds per call.
@@ -24,14 +24,12 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import time
 from pathlib import Path
 
 import torch
 
-from relightify.denoiser import CountingDenoiser, EpsDenoiser
+from relightify.complete import complete, sample_prior
 from relightify.inpaint import INPAINTING, algorithm
-from relightify.inpaint.latent_constraint import encode_partial
 from relightify.model import DEFAULT_CHECKPOINT, LatentModel
 
 
@@ -53,14 +51,14 @@ def load(preset: str, checkpoint: Path | None, device: torch.device) -> tuple[La
     return LatentModel.random(preset).to(device), f"untrained {preset} model"
 
 
-def problem(model: LatentModel, device: torch.device):
-    """A partial texture with the left 60 % of the layout known, encoded."""
+def make_problem(model: LatentModel, device: torch.device):
+    """A partial texture with the left 60 % of the layout known: (maps, observed)."""
     g = torch.Generator().manual_seed(0)
     res = model.res
     maps = torch.rand(1, 10, res, res, generator=g) * 2 - 1
     known = torch.zeros(1, 1, res, res)
     known[..., : int(0.6 * res)] = 1.0
-    return encode_partial(model, maps.to(device), {"texture": known.to(device)})
+    return maps.to(device), {"texture": known.to(device)}
 
 
 def sync(device: torch.device) -> None:
@@ -69,31 +67,27 @@ def sync(device: torch.device) -> None:
 
 
 def time_run(
-    model, name: str, params, constraint, device, seed: int = 0, step_times: list | None = None
+    model, name: str, params, problem, device, seed: int = 0, step_times: list | None = None
 ) -> tuple[float, int]:
-    """(seconds, model calls) of one completion; ``step_times`` collects each step's seconds
-    (from the sampler's callback, which runs after every step)."""
-    den = CountingDenoiser(EpsDenoiser(model.unet_eps, model.schedule))
-    g = torch.Generator(device=device).manual_seed(seed)
-    z_T = torch.randn(1, *model.latent_shape, generator=g, device=device)
-    marks: list[float] = []
+    """(seconds, model calls) of one completion's sampling loop (of the prior when
+    ``problem`` is None); ``step_times`` collects each
+    step's seconds (the callback synchronises the device after every step)."""
 
     def callback(_info: dict) -> None:
         sync(device)
-        marks.append(time.perf_counter())
 
-    sync(device)
-    t0 = time.perf_counter()
-    algorithm(name).sample(den, z_T, model.schedule, constraint, params, generator=g,
-                           callback=callback if step_times is not None else None)  # fmt: skip
-    sync(device)
-    seconds = time.perf_counter() - t0
+    if problem is None:  # the prior (DDIM steps for the ratio)
+        result = sample_prior(model, 1, algorithm=name, params=params, seed=seed, callback=callback)
+    else:
+        maps, observed = problem
+        result = complete(model, maps, observed, algorithm=name, params=params, seed=seed,
+                          paste_known=False, callback=callback)  # fmt: skip
     if step_times is not None:
-        step_times.extend(b - a for a, b in zip([t0, *marks[:-1]], marks, strict=True))
-    return seconds, den.calls
+        step_times.extend(result.step_seconds)
+    return result.seconds, result.model_calls
 
 
-def step_ratio(model, constraint, device, steps: int, repeats: int) -> dict:
+def step_ratio(model, problem, device, steps: int, repeats: int) -> dict:
     """One MCG+DDIM step over one DDIM step of the same UNet: the median of every timed MCG
     step over the median of every timed DDIM step (``repeats`` runs of ``steps`` steps each,
     the two alternating, which goes first alternating between rounds). Medians of single
@@ -101,14 +95,14 @@ def step_ratio(model, constraint, device, steps: int, repeats: int) -> dict:
     are reported too."""
     mcg = algorithm("mcg_ddim").Params(num_steps=steps)
     ddim = algorithm("ddim").Params(num_steps=steps)
-    time_run(model, "mcg_ddim", algorithm("mcg_ddim").Params(num_steps=2), constraint, device)
+    time_run(model, "mcg_ddim", algorithm("mcg_ddim").Params(num_steps=2), problem, device)
     time_run(model, "ddim", algorithm("ddim").Params(num_steps=2), None, device)
     per_step: dict[str, list[float]] = {"mcg_ddim": [], "ddim": []}
     rounds = []
     for r in range(repeats):
         runs = {}
         for name in ("mcg_ddim", "ddim") if r % 2 == 0 else ("ddim", "mcg_ddim"):
-            params, c = (mcg, constraint) if name == "mcg_ddim" else (ddim, None)
+            params, c = (mcg, problem) if name == "mcg_ddim" else (ddim, None)
             runs[name] = time_run(model, name, params, c, device, r, per_step[name])[0]
         rounds.append(runs["mcg_ddim"] / runs["ddim"])
     mcg_s, ddim_s = (statistics.median(per_step[k]) for k in ("mcg_ddim", "ddim"))
@@ -116,7 +110,7 @@ def step_ratio(model, constraint, device, steps: int, repeats: int) -> dict:
             "ratios": rounds}  # fmt: skip
 
 
-def layout_speedup(model, constraint, device, steps: int, repeats: int) -> dict:
+def layout_speedup(model, problem, device, steps: int, repeats: int) -> dict:
     """Step times with the UNet in NCHW (contiguous) over NHWC (channels_last, the model's
     default), rounds alternating between the two layouts; > 1 means NHWC is faster."""
     figures: dict[str, list[tuple[float, float]]] = {"nchw": [], "nhwc": []}
@@ -125,7 +119,7 @@ def layout_speedup(model, constraint, device, steps: int, repeats: int) -> dict:
         for r in range(repeats):
             for name in ("nchw", "nhwc") if r % 2 == 0 else ("nhwc", "nchw"):
                 model.set_memory_format(formats[name])
-                x = step_ratio(model, constraint, device, steps, 1)
+                x = step_ratio(model, problem, device, steps, 1)
                 figures[name].append((x["mcg_step_s"], x["ddim_step_s"]))
     finally:
         model.set_memory_format(torch.channels_last)
@@ -143,10 +137,10 @@ def gpu_paper_preset() -> dict | None:
         return None
     device = torch.device("cuda")
     model = LatentModel.random("paper").to(device)
-    constraint = problem(model, device)
+    problem = make_problem(model, device)
     params = algorithm("mcg_ddim").Params(num_steps=200)
-    time_run(model, "mcg_ddim", algorithm("mcg_ddim").Params(num_steps=3), constraint, device)
-    seconds, calls = time_run(model, "mcg_ddim", params, constraint, device)
+    time_run(model, "mcg_ddim", algorithm("mcg_ddim").Params(num_steps=3), problem, device)
+    seconds, calls = time_run(model, "mcg_ddim", params, problem, device)
     return {"card": torch.cuda.get_device_name(0), "mcg_ddim_200_s": seconds, "calls": calls}
 
 
@@ -164,20 +158,20 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     device = torch.device("cpu")
     model, source = load(args.preset, args.checkpoint, device)
-    constraint = problem(model, device)
+    problem = make_problem(model, device)
     print(f"# {source}: maps {model.res} px, latents {model.latent_shape}, T ="
           f" {model.schedule.num_steps}; CPU, {args.threads} thread(s)\n")  # fmt: skip
-    time_run(model, "mcg_ddim", algorithm("mcg_ddim").Params(num_steps=2), constraint, device)
+    time_run(model, "mcg_ddim", algorithm("mcg_ddim").Params(num_steps=2), problem, device)
     rows = {}
     if not args.ratio_only:
         print("| algorithm | settings | wall time (s) | model calls | s per call |")
         print("|---|---|---|---|---|")
     for name, params in () if args.ratio_only else paper_params(args.quick).items():
-        seconds, calls = time_run(model, name, params, constraint, device)
+        seconds, calls = time_run(model, name, params, problem, device)
         rows[name] = {"seconds": seconds, "calls": calls, "params": vars(params)}
         settings = ", ".join(f"{k}={v}" for k, v in vars(params).items())
         print(f"| {name} | {settings} | {seconds:.1f} | {calls} | {seconds / calls:.4f} |")
-    ratio = step_ratio(model, constraint, device, args.ratio_steps, args.repeats)
+    ratio = step_ratio(model, problem, device, args.ratio_steps, args.repeats)
     print(
         f"\nMCG step / DDIM step (same UNet, {args.ratio_steps} steps x {args.repeats} rounds):"
         f" {ratio['ratio']:.2f} (median step over median step; per-round totals"
@@ -185,7 +179,7 @@ def main() -> None:
         f" MCG step {ratio['mcg_step_s'] * 1e3:.1f} ms, DDIM step {ratio['ddim_step_s'] * 1e3:.1f}"
         " ms. Goal: at most 2.0."
     )
-    layout = layout_speedup(model, constraint, device, args.ratio_steps, max(3, args.repeats // 3))
+    layout = layout_speedup(model, problem, device, args.ratio_steps, max(3, args.repeats // 3))
     ms = {k: {f: v * 1e3 for f, v in layout[f"{k}_step_s"].items()} for k in ("ddim", "mcg")}
     print(
         f"UNet layout NHWC (default) vs NCHW: DDIM step {ms['ddim']['nhwc']:.1f} vs"

@@ -32,8 +32,9 @@ def _peak_rss_mb() -> float:
 
 
 def _untrained_autoencoders(data: Path, preset: str, folder: Path) -> Path:
-    from relightify.data import MAP_NAMES, manifest_sha256
+    from relightify.data import manifest_sha256
     from relightify.model import Autoencoders
+    from uvmaps.conventions import MAP_NAMES
 
     path = folder / "autoencoders.safetensors"
     stats = {n: {"mean": 0.0, "std": 1.0, "scale_factor": 1.0} for n in MAP_NAMES}

@@ -26,11 +26,10 @@ from pathlib import Path
 
 import torch
 
+from relightify.complete import complete, sample_prior
 from relightify.data import PackedSplit, to_unit
-from relightify.denoiser import EpsDenoiser
 from relightify.image_metrics import psnr
 from relightify.inpaint import algorithm
-from relightify.inpaint.latent_constraint import encode_partial, paste_observed
 from relightify.model import DEFAULT_CHECKPOINT, LatentModel
 
 L2_STEPS = (0.0, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
@@ -51,17 +50,12 @@ def known_mask(kind: str, face: torch.Tensor) -> torch.Tensor:
     return face * region.to(face)
 
 
-def complete(model, name: str, maps, face, known, params, seed: int) -> torch.Tensor:
+def complete_batch(model, name: str, maps, face, known, params, seed: int) -> torch.Tensor:
     """Decoded completion (B, 10, H, W) in [-1, 1], observed texels pasted back."""
-    observed = {"texture": known}
-    constraint = encode_partial(model, maps, observed, layout_mask=face)
-    g = torch.Generator().manual_seed(seed)
-    z_T = torch.randn(maps.shape[0], *model.latent_shape, generator=g)
-    den = EpsDenoiser(model.unet_eps, model.schedule)
-    z0 = algorithm(name).sample(den, z_T, model.schedule, constraint, params, generator=g)
-    with torch.no_grad():
-        decoded = model.decode(z0)
-    return paste_observed(decoded, maps, observed, model.map_channels)
+    result = complete(
+        model, maps, {"texture": known}, layout_mask=face, algorithm=name, params=params, seed=seed
+    )
+    return result.maps
 
 
 def scores(model, out, maps, face, known) -> dict[str, float]:
@@ -94,13 +88,8 @@ def prior_spread(model, data: Path, samples: int = 16, seed: int = 0) -> tuple[l
     unconditional DDIM-50 samples, and over the training split's maps."""
     train = PackedSplit(data, "train", model.res)
     maps, face = train.batch(range(0, len(train), max(1, len(train) // 32)))
-    g = torch.Generator().manual_seed(seed)
-    z_T = torch.randn(samples, *model.latent_shape, generator=g)
-    den = EpsDenoiser(model.unet_eps, model.schedule)
-    ddim = algorithm("ddim")
-    z = ddim.sample(den, z_T, model.schedule, None, ddim.Params(num_steps=50), generator=g)
-    with torch.no_grad():
-        drawn = model.decode(z)
+    params = algorithm("ddim").Params(num_steps=50)
+    drawn = sample_prior(model, samples, algorithm="ddim", params=params, seed=seed).maps
     a, b = model.map_channels["texture"]
 
     def spread(x: torch.Tensor, m: torch.Tensor) -> list[float]:
@@ -155,7 +144,7 @@ def main() -> None:
                 num_steps=num_steps, step_size=step, norm=norm
             )
             t0 = time.perf_counter()
-            out = complete(model, args.algorithm, maps, face, known, params, args.seed)
+            out = complete_batch(model, args.algorithm, maps, face, known, params, args.seed)
             seconds = time.perf_counter() - t0
             fig = scores(model, out, maps, face, known)
             rows.append({"norm": norm, "step_size": step, "seconds": seconds, **fig})

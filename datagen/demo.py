@@ -18,12 +18,12 @@ import numpy as np
 import tyro
 
 from datagen.default_faces import FaceGenerator, skin_maps
-from datagen.tonemap import camera_encode
 from datagen.uv_bake import BakeSettings, render_uv
 from datagen.uv_raster import rasterize_uv
-from envmaps.image_io import atomic_path, linear_to_srgb, write_exr, write_png
 from envmaps.io import EnvmapError, list_envmaps, read_envmap
 from envmaps.latlong import normalise_exposure
+from uvmaps.conventions import camera_encode, linear_to_srgb
+from uvmaps.image_io import atomic_path, write_exr, write_png
 
 __all__ = ["DemoConfig", "main"]
 

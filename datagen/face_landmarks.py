@@ -160,8 +160,8 @@ def landmark_scene_dict(mi, mesh: MeshData, camera: PinholeCamera, spp: int = 32
 
 def render_landmark_image(mesh: MeshData, camera: PinholeCamera, spp: int = 32):
     """Render ``mesh``: returns (sRGB uint8 image (H, W, 3), the loaded Mitsuba scene)."""
-    from envmaps.image_io import linear_to_srgb
     from mitsuba_backend import load_mitsuba
+    from uvmaps.conventions import linear_to_srgb
 
     mi = load_mitsuba()
     scene = mi.load_dict(landmark_scene_dict(mi, mesh, camera, spp))

@@ -399,7 +399,7 @@ def _optional_index(a: np.ndarray | None) -> np.ndarray | None:
 
 def save_npz_deterministic(path: Path, arrays: dict[str, np.ndarray]) -> None:
     """Like ``np.savez_compressed``, with fixed zip timestamps: equal arrays give equal bytes."""
-    from envmaps.image_io import atomic_path
+    from uvmaps.image_io import atomic_path
 
     with atomic_path(path) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
         for name in sorted(arrays):

@@ -16,7 +16,7 @@ import numpy as np
 import tyro
 
 from datagen.render_uv import pack_sample
-from envmaps.image_io import atomic_path
+from uvmaps.image_io import atomic_path
 
 __all__ = ["PreviewConfig", "contact_sheet", "main"]
 

@@ -19,12 +19,12 @@ from tqdm import tqdm
 from datagen.camera import Camera, render_camera
 from datagen.default_faces import FaceGenerator, skin_maps
 from datagen.skin_spectral import ita_class
-from datagen.tonemap import camera_encode
 from datagen.uv_bake import BakeSettings, UVBaker
 from datagen.uv_raster import rasterize_uv
-from envmaps.image_io import atomic_path, linear_to_srgb
 from envmaps.io import EnvmapError, read_envmap
 from envmaps.latlong import normalise_exposure
+from uvmaps.conventions import camera_encode, linear_to_srgb
+from uvmaps.image_io import atomic_path
 
 __all__ = ["PreviewFacesConfig", "main"]
 

@@ -45,10 +45,17 @@ from tqdm import tqdm
 
 from datagen.default_faces import FaceGenerator
 from datagen.subjects import Subject, SubjectError, list_subjects, load_subject
-from datagen.tonemap import CAMERA_GAIN, camera_encode
-from envmaps.image_io import atomic_path, linear_to_srgb, read_exr, write_exr, write_png
 from envmaps.io import EnvmapError, list_envmaps, read_envmap
 from envmaps.latlong import mean_radiance, sample_exposure, sample_rotation
+from uvmaps.conventions import (
+    CAMERA_GAIN,
+    FACE_MASK_CHANNEL,
+    MAPS,
+    PACKED_CHANNELS,
+    manifest_channels,
+    model_space,
+)
+from uvmaps.image_io import atomic_path, read_exr, write_exr, write_png
 
 __all__ = ["SCHEMA_VERSION", "DatasetError", "RenderUVConfig", "main", "plan_dataset", "run"]
 
@@ -57,25 +64,6 @@ DEFAULT_ENVMAPS = Path(__file__).resolve().parents[1] / "envmaps"
 SPLITS = ("train", "val", "test")
 # Streams of the seed tree: (seed, stream, subject, sample).
 _FACE, _SPLIT_SUBJECTS, _SPLIT_ENVMAPS, _SAMPLE, _SKIN, _BAKE = range(6)
-
-CHANNELS = [
-    {"name": "texture", "file": "texture.exr", "channels": ["R", "G", "B"],
-     "colour_space": "linear radiance, Rec. 709 primaries, under the exposure-scaled map",
-     "range": [0.0, None]},
-    {"name": "diffuse_albedo", "file": "diffuse_albedo.exr", "channels": ["R", "G", "B"],
-     "colour_space": "linear sRGB reflectance", "range": [0.0, 1.0]},
-    {"name": "specular_albedo", "file": "specular_albedo.exr", "channels": ["Y"],
-     "colour_space": "linear reflectance", "range": [0.0, 1.0]},
-    {"name": "normals", "file": "normals.exr", "channels": ["R", "G", "B"],
-     "colour_space": "tangent-space unit vectors (x, y, z), OpenGL (+Y up the texture)",
-     "range": [-1.0, 1.0]},
-    {"name": "face_mask", "file": "face_mask.png", "channels": ["Y"],
-     "colour_space": "8-bit, 255 on the face region", "range": [0, 1]},
-]  # fmt: skip
-PACKED_CHANNELS = [
-    "T_srgb_r", "T_srgb_g", "T_srgb_b", "Ad_srgb_r", "Ad_srgb_g", "Ad_srgb_b", "As",
-    "N_x01", "N_y01", "N_z01",
-]  # fmt: skip
 
 
 class DatasetError(ValueError):
@@ -409,11 +397,11 @@ def _write_sample(out: Path, sample_id: str, texture, subject: Subject, face_mas
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir(parents=True)
-    write_exr(tmp / "texture.exr", texture)
-    write_exr(tmp / "diffuse_albedo.exr", subject.diffuse_albedo)
-    write_exr(tmp / "specular_albedo.exr", subject.specular_albedo)
-    write_exr(tmp / "normals.exr", subject.normals)
-    write_png(tmp / "face_mask.png", face_mask.astype(np.float32))
+    maps = {"texture": texture, "diffuse_albedo": subject.diffuse_albedo,
+            "specular_albedo": subject.specular_albedo, "normals": subject.normals}  # fmt: skip
+    for name, spec in MAPS.items():
+        write_exr(tmp / spec.file, maps[name])
+    write_png(tmp / FACE_MASK_CHANNEL["file"], face_mask.astype(np.float32))
     (tmp / "subject.json").write_text(json.dumps(subject_record, indent=1, sort_keys=True))
     (tmp / "record.json").write_text(json.dumps(record, indent=1, sort_keys=True))
     try:
@@ -458,18 +446,14 @@ def code_version() -> str:
 def pack_sample(folder: Path) -> tuple[np.ndarray, np.ndarray]:
     """(H, W, 10) float32 in model space, and the face mask.
 
-    Model space: T as a camera records it (:func:`datagen.tonemap.camera_encode`: fixed gain,
+    Model space: T as a camera records it (:func:`uvmaps.conventions.camera_encode`: fixed gain,
     sRGB, clipped to [0, 1]); Ad sRGB-encoded; As as is; N as (n + 1) / 2. All in [0, 1].
     """
-    from envmaps.image_io import read_png
+    from uvmaps.image_io import read_png
 
-    texture = read_exr(folder / "texture.exr")
-    face_mask = read_png(folder / "face_mask.png")[..., 0] > 0.5
-    t_srgb = camera_encode(texture)
-    ad = linear_to_srgb(read_exr(folder / "diffuse_albedo.exr"))
-    spec = np.clip(read_exr(folder / "specular_albedo.exr"), 0.0, 1.0)
-    normals = np.clip((read_exr(folder / "normals.exr") + 1.0) * 0.5, 0.0, 1.0)
-    return np.concatenate([t_srgb, ad, spec, normals], -1), face_mask
+    face_mask = read_png(folder / FACE_MASK_CHANNEL["file"])[..., 0] > 0.5
+    maps = {name: read_exr(folder / spec.file) for name, spec in MAPS.items()}
+    return model_space(**maps), face_mask
 
 
 def merge(cfg: RenderUVConfig, plan: Plan) -> dict | None:
@@ -503,7 +487,7 @@ def merge(cfg: RenderUVConfig, plan: Plan) -> dict | None:
         "code_version": code_version(),
         "config": cfg.content(),
         "uv_size": [cfg.res, cfg.res],
-        "channels": CHANNELS,
+        "channels": manifest_channels(),
         "packed": {
             "dtype": "float16",
             "layout": "(N, H, W, C), row 0 = top of the texture",

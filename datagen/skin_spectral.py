@@ -431,7 +431,7 @@ def save_lut(lut: SkinLUT, path: str | Path = LUT_PATH) -> None:
     The zip entries carry a fixed timestamp, so that rebuilding an unchanged table gives the
     same bytes (no spurious diff of the committed file).
     """
-    from envmaps.image_io import atomic_path
+    from uvmaps.image_io import atomic_path
 
     arrays = {
         "rgb": lut.rgb,

@@ -23,16 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from datagen.mesh import MeshData, MeshError, load_mesh
-from envmaps.image_io import (
-    ImageFileError,
-    atomic_path,
-    linear_to_srgb,
-    read_exr,
-    read_png,
-    srgb_to_linear,
-    write_exr,
-    write_png,
-)
+from uvmaps.conventions import linear_to_srgb, srgb_to_linear
+from uvmaps.image_io import ImageFileError, atomic_path, read_exr, read_png, write_exr, write_png
 
 __all__ = [
     "MAP_NAMES",

@@ -1,7 +1,7 @@
 """HDR lat-long environment maps: I/O and validation, the lat-long convention, the shipped set.
 
-The bottom layer of the project (it imports only numpy, OpenEXR and, for the ``sunsky`` bake
-in :mod:`envmaps.sunsky`, :mod:`mitsuba_backend`). Maps are float32 (H, W = 2H, 3) linear-sRGB
+Above the bottom floor (it imports numpy, :mod:`uvmaps` and, for the ``sunsky`` bake in
+:mod:`envmaps.sunsky`, :mod:`mitsuba_backend`). Maps are float32 (H, W = 2H, 3) linear-sRGB
 radiance, row 0 up, the centre column in front of the face (+Z); see :mod:`envmaps.latlong`.
 """
 
@@ -23,7 +23,6 @@ from envmaps.latlong import (
     direction_to_uv,
     directions,
     irradiance,
-    luminance,
     mean_radiance,
     normalise_exposure,
     rotate_envmap,
@@ -33,6 +32,7 @@ from envmaps.latlong import (
     splat_disc,
     to_mitsuba_rows,
 )
+from uvmaps.conventions import luminance
 
 DEFAULT_FOLDER = Path(__file__).resolve().parent
 """The folder of the shipped maps (and where user HDRIs may be dropped)."""

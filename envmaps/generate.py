@@ -21,11 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
-from envmaps.image_io import atomic_path, linear_to_srgb, write_png
 from envmaps.io import write_envmap
-from envmaps.latlong import luminance, mean_radiance
+from envmaps.latlong import mean_radiance
 from envmaps.sources import AreaLight, PointLamp, Room, Softbox, interior, overcast_sky, studio
 from envmaps.sunsky import bake_sunsky
+from uvmaps.conventions import linear_to_srgb, luminance
+from uvmaps.image_io import atomic_path, write_png
 
 __all__ = ["GenerateConfig", "MapRecord", "MapSpec", "default_specs", "generate", "main"]
 

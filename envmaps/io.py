@@ -3,7 +3,7 @@
 An environment map here is a float32 array of shape (H, W, 3) holding linear RGB radiance
 (linear sRGB / Rec. 709 primaries, arbitrary but consistent units) in the lat-long layout of
 :mod:`envmaps.latlong`, with W = 2 H. Files are OpenEXR (``.exr``, through
-:mod:`envmaps.image_io`) or Radiance RGBE (``.hdr`` / ``.pic``, read and written here).
+:mod:`uvmaps.image_io`) or Radiance RGBE (``.hdr`` / ``.pic``, read and written here).
 
 The Radiance format follows the description in G. Ward, "Real Pixels", Graphics Gems II (1991)
 and the Radiance file-format notes: a text header starting with ``#?``, ``VARIABLE=value`` lines,
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from envmaps.image_io import ImageFileError, atomic_path, read_exr, write_exr
+from uvmaps.image_io import ImageFileError, atomic_path, read_exr, write_exr
 
 __all__ = [
     "ENVMAP_SUFFIXES",

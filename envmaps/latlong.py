@@ -26,14 +26,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from uvmaps.conventions import luminance
+
 __all__ = [
-    "LUMINANCE_WEIGHTS",
     "direction_from_angles",
     "direction_to_pixel",
     "direction_to_uv",
     "directions",
     "irradiance",
-    "luminance",
     "mean_radiance",
     "normalise_exposure",
     "rotate_envmap",
@@ -43,9 +43,6 @@ __all__ = [
     "splat_disc",
     "to_mitsuba_rows",
 ]
-
-LUMINANCE_WEIGHTS = np.array([0.2126, 0.7152, 0.0722], dtype=np.float64)
-"""Relative luminance Y of linear Rec. 709 / sRGB primaries (ITU-R BT.709)."""
 
 
 def _angles(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
@@ -101,11 +98,6 @@ def direction_to_pixel(d: np.ndarray, h: int, w: int) -> tuple[np.ndarray, np.nd
     row = np.clip(np.floor(v * h).astype(np.int64), 0, h - 1)
     col = np.floor(u * w).astype(np.int64) % w
     return row, col
-
-
-def luminance(rgb: np.ndarray) -> np.ndarray:
-    """Rec. 709 relative luminance of (..., 3) linear RGB: (...) array."""
-    return np.asarray(rgb, dtype=np.float64) @ LUMINANCE_WEIGHTS
 
 
 def rotate_envmap(envmap: np.ndarray, degrees: float) -> np.ndarray:

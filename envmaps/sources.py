@@ -15,6 +15,7 @@ from functools import lru_cache
 import numpy as np
 
 from envmaps.latlong import directions, irradiance, mean_radiance
+from uvmaps.conventions import luminance
 
 __all__ = [
     "AreaLight",
@@ -44,7 +45,7 @@ def _xyz_to_linear_srgb(xyz: np.ndarray) -> np.ndarray:
 def _unit_luminance(rgb: np.ndarray) -> np.ndarray:
     # Colours outside the sRGB gamut (very warm sources) lose their negative part.
     rgb = np.maximum(rgb, 0.0)
-    return rgb / (rgb @ np.array([0.2126, 0.7152, 0.0722]))
+    return rgb / luminance(rgb)
 
 
 @lru_cache(maxsize=64)

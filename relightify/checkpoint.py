@@ -19,7 +19,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from envmaps.image_io import atomic_path
+from uvmaps.image_io import atomic_path
 
 __all__ = [
     "META_KEY",

@@ -1,7 +1,8 @@
 """The training data: one split of a dataset's packed arrays, as the networks see it.
 
-``datagen.render_uv`` writes ``packed/<split>.npy``, float16 (N, H, W, 10) in [0, 1] with the
-channels [T (sRGB, 3), Ad (sRGB, 3), As (1), N as (n + 1) / 2 (3)], and
+``datagen.render_uv`` writes ``packed/<split>.npy``, float16 (N, H, W, 10) in model space
+[0, 1] (:mod:`uvmaps.conventions`: [T camera-encoded (3), Ad sRGB (3), As (1), N as
+(n + 1) / 2 (3)]), and
 ``packed/<split>_face_mask.npy`` (N, H, W) uint8. The networks take (B, 10, res, res) float32
 in [-1, 1] (``x * 2 - 1``), resized to the preset's ``res`` by area averaging (an exact box
 mean when ``H`` is a multiple of ``res``; normals are then no longer exactly unit length, as in
@@ -18,25 +19,20 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from uvmaps.conventions import (
+    NUM_CHANNELS,
+    channel_mismatches,
+    from_network,
+    to_network,
+)
+
 __all__ = [
-    "MAP_CHANNELS",
-    "MAP_NAMES",
     "DataError",
     "PackedSplit",
     "manifest_sha256",
     "resize_maps",
     "to_unit",
 ]
-
-MAP_NAMES = ("texture", "diffuse_albedo", "specular_albedo", "normals")
-# Channel slices of each map in the 10-channel quadruple [T, Ad, As, N].
-MAP_CHANNELS: dict[str, tuple[int, int]] = {
-    "texture": (0, 3),
-    "diffuse_albedo": (3, 6),
-    "specular_albedo": (6, 7),
-    "normals": (7, 10),
-}
-NUM_CHANNELS = 10
 
 
 class DataError(ValueError):
@@ -63,7 +59,7 @@ def resize_maps(x: torch.Tensor, res: int) -> torch.Tensor:
 
 def to_unit(x: torch.Tensor) -> torch.Tensor:
     """Network space [-1, 1] -> the dataset's [0, 1] (clamped)."""
-    return ((x + 1.0) * 0.5).clamp(0.0, 1.0)
+    return from_network(x).clamp(0.0, 1.0)
 
 
 class PackedSplit:
@@ -87,6 +83,12 @@ class PackedSplit:
             raise DataError(
                 f"{manifest_path}: no packed split {split!r} (missing key {err})"
             ) from None
+        problems = channel_mismatches(manifest)
+        if problems:
+            raise DataError(
+                f"{manifest_path}: the dataset's maps are not encoded as this code expects: "
+                + "; ".join(problems)
+            )
         self.split, self.res = split, res
         self.data = _load_array(data_path, ndim=4)
         self.face_mask = _load_array(mask_path, ndim=3)
@@ -109,7 +111,7 @@ class PackedSplit:
         data[order] = self.data[idx[order]]
         mask[order] = self.face_mask[idx[order]]
         maps = torch.from_numpy(data).permute(0, 3, 1, 2)
-        maps = resize_maps(maps, self.res) * 2.0 - 1.0
+        maps = to_network(resize_maps(maps, self.res))
         face = (resize_maps(torch.from_numpy(mask)[:, None], self.res) >= 0.5).float()
         return maps.contiguous(), face
 

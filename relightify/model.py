@@ -42,10 +42,10 @@ from relightify.checkpoint import (
     require,
     write_checkpoint,
 )
-from relightify.data import MAP_CHANNELS, MAP_NAMES
 from relightify.networks import autoencoder_kwargs, build_autoencoder, build_unet, unet_kwargs
 from relightify.presets import get_preset
 from relightify.schedule import NoiseSchedule, linear_schedule
+from uvmaps.conventions import MAP_CHANNELS, MAP_NAMES
 
 __all__ = [
     "AUTOENCODERS_FORMAT",

@@ -23,7 +23,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -32,10 +31,10 @@ import numpy as np
 import torch
 import tyro
 
-from envmaps.image_io import ImageFileError, atomic_path, read_png, write_png
-from relightify.denoiser import CountingDenoiser, EpsDenoiser
+from relightify.complete import complete, default_params, sample_prior
 from relightify.inpaint import INPAINTING, UNCONDITIONAL, algorithm
-from relightify.inpaint.latent_constraint import encode_partial, paste_observed
+from uvmaps.conventions import from_network
+from uvmaps.image_io import ImageFileError, atomic_path, read_png, write_png
 
 __all__ = ["MAP_FILES", "SampleConfig", "main", "run"]
 
@@ -90,17 +89,15 @@ class SampleConfig:
 
 def _params(cfg: SampleConfig, name: str):
     """The algorithm's Params from the config: only the fields it has."""
-    mod = algorithm(name)
-    given = {
-        "num_steps": cfg.steps,
-        "step_size": cfg.step_size,
-        "norm": cfg.norm,
-        "eta": cfg.eta,
-        "jump_length": cfg.jump_length,
-        "jump_n_sample": cfg.jump_n_sample,
-    }
-    names = {f.name for f in dataclasses.fields(mod.Params)}
-    return mod.Params(**{k: v for k, v in given.items() if k in names and v is not None})
+    return default_params(
+        name,
+        num_steps=cfg.steps,
+        step_size=cfg.step_size,
+        norm=cfg.norm,
+        eta=cfg.eta,
+        jump_length=cfg.jump_length,
+        jump_n_sample=cfg.jump_n_sample,
+    )
 
 
 def _check_config(cfg: SampleConfig) -> str:
@@ -159,7 +156,7 @@ def _to_model(image: np.ndarray) -> torch.Tensor:
 
 def _to_disk(maps: torch.Tensor, channels: dict[str, tuple[int, int]]) -> dict[str, np.ndarray]:
     """(10, H, W) in [-1, 1] -> {map name: (H, W, C) in [0, 1]}."""
-    arr = ((maps.detach().cpu().float().numpy() + 1.0) / 2.0).clip(0.0, 1.0)
+    arr = from_network(maps.detach().cpu().float().numpy()).clip(0.0, 1.0)
     return {name: arr[a:b].transpose(1, 2, 0) for name, (a, b) in channels.items()}
 
 
@@ -197,25 +194,6 @@ def _load_model(cfg: SampleConfig):
     return LatentModel.from_checkpoint(cfg.checkpoint or DEFAULT_CHECKPOINT)
 
 
-def _sample(model, name: str, params, constraint, batch: int, cfg: SampleConfig):
-    """Run one sampler; (z0 (B, 12, h, w), counter, seconds, residual per step)."""
-    device = torch.device(cfg.device)
-    generator = torch.Generator(device=device).manual_seed(cfg.seed)
-    z_T = torch.randn(batch, *model.latent_shape, generator=generator, device=device)
-    counter = CountingDenoiser(EpsDenoiser(model.unet_eps, model.schedule))
-    residuals: list[float] = []
-
-    def callback(info: dict) -> None:
-        if info.get("residual") is not None:
-            residuals.append(float(info["residual"].mean()))
-
-    t0 = time.perf_counter()
-    z0 = algorithm(name).sample(
-        counter, z_T, model.schedule, constraint, params, generator=generator, callback=callback
-    )
-    return z0, counter, time.perf_counter() - t0, residuals
-
-
 def _complete(cfg: SampleConfig, model, name: str, params) -> dict:
     res = model.res
     texture = _read_rgb(cfg.partial, res, "partial texture")
@@ -229,41 +207,34 @@ def _complete(cfg: SampleConfig, model, name: str, params) -> dict:
         maps[:, a:b] = _to_model(_read_rgb(cfg.known_normals, res, "normals map"))
         observed["normals"] = torch.ones(1, 1, res, res)
     layout = torch.from_numpy(_layout(cfg, res))[None, None].float()
-    device = torch.device(cfg.device)
-    constraint = encode_partial(
-        model, maps.to(device), {k: v.to(device) for k, v in observed.items()}, layout.to(device)
-    )
-    z0, counter, seconds, residuals = _sample(model, name, params, constraint, 1, cfg)
-    with torch.no_grad():
-        decoded = model.decode(z0)
-    if cfg.paste_known:
-        decoded = paste_observed(decoded, maps.to(decoded), observed, model.map_channels)
-    out_maps = _to_disk(decoded[0], model.map_channels)
+    result = complete(
+        model, maps, observed, layout_mask=layout, algorithm=name, params=params,
+        seed=cfg.seed, paste_known=cfg.paste_known,
+    )  # fmt: skip
+    out_maps = _to_disk(result.maps[0], model.map_channels)
     _write_maps(cfg.out, out_maps)
     write_png(cfg.out / "known_mask.png", known.astype(np.float32))
     shown = {"partial T": texture * known[..., None], "known mask": known.astype(np.float32)}
     _contact_sheet(cfg.out / "contact_sheet.png", [{**shown, **out_maps}])
     return {
-        "model_calls": counter.calls,
-        "seconds": round(seconds, 3),
+        "model_calls": result.model_calls,
+        "seconds": round(result.seconds, 3),
         "known_latent_cells": int(
-            constraint.known_mask[:, model.latent_channels["texture"][0]].sum()
+            result.constraint.known_mask[:, model.latent_channels["texture"][0]].sum()
         ),
-        "residual_per_step": residuals,
+        "residual_per_step": result.residuals,
     }
 
 
 def _prior(cfg: SampleConfig, model, name: str, params) -> dict:
-    z0, counter, seconds, _ = _sample(model, name, params, None, cfg.unconditional, cfg)
-    with torch.no_grad():
-        decoded = model.decode(z0)
+    result = sample_prior(model, cfg.unconditional, algorithm=name, params=params, seed=cfg.seed)
     rows = []
     for i in range(cfg.unconditional):
-        out_maps = _to_disk(decoded[i], model.map_channels)
+        out_maps = _to_disk(result.maps[i], model.map_channels)
         _write_maps(cfg.out / f"sample_{i:03d}", out_maps)
         rows.append({f"{i}: {k}": v for k, v in out_maps.items()})
     _contact_sheet(cfg.out / "contact_sheet.png", rows)
-    return {"model_calls": counter.calls, "seconds": round(seconds, 3)}
+    return {"model_calls": result.model_calls, "seconds": round(result.seconds, 3)}
 
 
 def run(cfg: SampleConfig, model=None) -> dict:

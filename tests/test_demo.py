@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from datagen.demo import DemoConfig, main, run
-from envmaps.image_io import read_exr
+from uvmaps.image_io import read_exr
 
 
 def test_demo_writes_the_render(tmp_path: Path) -> None:

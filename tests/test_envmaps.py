@@ -75,7 +75,7 @@ def test_exr_round_trip_float32_and_half(tmp_path):
 
 
 def test_exr_alpha_is_dropped(tmp_path):
-    from envmaps.image_io import write_exr
+    from uvmaps.image_io import write_exr
 
     rgba = np.concatenate([_random_map(), np.full((8, 16, 1), 0.5, np.float32)], axis=-1)
     write_exr(tmp_path / "rgba.exr", rgba)
@@ -169,7 +169,7 @@ def test_missing_file_is_named(tmp_path):
     ],
 )
 def test_bad_values_in_a_file_are_named(tmp_path, edit, message):
-    from envmaps.image_io import write_exr  # bypasses write_envmap's own validation
+    from uvmaps.image_io import write_exr  # bypasses write_envmap's own validation
 
     data = _random_map()
     edit(data)
@@ -195,7 +195,7 @@ def test_shape_validation(tmp_path, shape, message):
     with pytest.raises(EnvmapError, match=message):
         validate_envmap(np.ones(shape, np.float32), source="my_map")
     if len(shape) == 3 and shape[2] in (1, 3) and shape[0] > 0:
-        from envmaps.image_io import write_exr
+        from uvmaps.image_io import write_exr
 
         write_exr(tmp_path / "shape.exr", np.ones(shape, np.float32))
         with pytest.raises(EnvmapError, match=message) as err:

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from envmaps.image_io import read_png, write_png
 from relightify.model import LatentModel
 from relightify.sample import MAP_FILES, main
 from tests.inpaint_helpers import single_thread  # noqa: F401 (autouse fixture)
+from uvmaps.image_io import read_png, write_png
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 from datagen import preview, preview_faces
-from envmaps.image_io import read_png
+from uvmaps.image_io import read_png
 
 
 def test_preview_faces(tmp_path: Path) -> None:

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from datagen.render_uv import RenderUVConfig, main, run
-from envmaps.image_io import read_exr, write_exr
 from envmaps.io import list_envmaps
+from uvmaps.image_io import read_exr, write_exr
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--num-subjects", "5", "--per-subject", "2", "--res", "16", "--spp", "2",
@@ -183,7 +183,7 @@ def test_bad_input_leaves_no_manifest(problem: str, envdir: Path, tmp_path: Path
 
 def test_preview_of_the_dataset(reference: Path, tmp_path: Path) -> None:
     from datagen import preview
-    from envmaps.image_io import read_png
+    from uvmaps.image_io import read_png
 
     out = tmp_path / "preview.png"
     assert preview.main([str(reference), "--n", "3", "--out", str(out)]) == 0

@@ -15,7 +15,7 @@ from datagen.subjects import (
     load_subject,
     write_subject,
 )
-from envmaps.image_io import write_exr, write_png
+from uvmaps.image_io import write_exr, write_png
 
 SIZE = 16
 

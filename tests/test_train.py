@@ -11,11 +11,12 @@ import numpy as np
 import pytest
 import torch
 
-from relightify.data import MAP_CHANNELS, PackedSplit, manifest_sha256
+from relightify.data import PackedSplit, manifest_sha256
 from relightify.model import Autoencoders, LatentModel
 from relightify.train import train
 from relightify.training.loop import ConfigMismatchError, batch_indices, lr_factor
 from tests.train_helpers import ae_cfg, diff_cfg, train_state, write_packed_dataset
+from uvmaps.conventions import MAP_CHANNELS
 
 
 @pytest.fixture(scope="module")

@@ -14,6 +14,7 @@ from safetensors.torch import load_file
 
 from relightify.checkpoint import META_KEY
 from relightify.train import AutoencoderTrainConfig, DiffusionTrainConfig
+from uvmaps.conventions import PACKED_CHANNELS, manifest_channels
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -46,8 +47,13 @@ def write_packed_dataset(root: Path, res: int = 16, counts=(16, 8, 4), seed: int
             "face_mask": f"packed/{split}_face_mask.npy",
             "ids": [f"{split}_{i:04d}" for i in range(n)],
         }
-    manifest = {"schema_version": 1, "uv_size": [res, res], "synthetic": True,
-                "packed": {"dtype": "float16", "splits": packed}}  # fmt: skip
+    manifest = {
+        "schema_version": 1,
+        "uv_size": [res, res],
+        "synthetic": True,
+        "channels": manifest_channels(),
+        "packed": {"dtype": "float16", "channels": PACKED_CHANNELS, "splits": packed},
+    }
     (root / "manifest.json").write_text(json.dumps(manifest, indent=1))
     return root
 

@@ -37,7 +37,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from relightify.data import MAP_CHANNELS, MAP_NAMES, PackedSplit, to_unit
+from relightify.data import PackedSplit, to_unit
 from relightify.image_metrics import masked_mean, psnr, ssim_map
 from relightify.model import Autoencoders
 from relightify.networks import PatchDiscriminator
@@ -45,6 +45,7 @@ from relightify.presets import get_preset
 from relightify.training.loop import TrainCommon, batch_indices, step_generator
 from relightify.training.runtime import Runtime
 from relightify.training.state import TrainState
+from uvmaps.conventions import MAP_CHANNELS, MAP_NAMES
 
 __all__ = [
     "AutoencoderStage",

@@ -6,7 +6,7 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
-from envmaps.image_io import atomic_path
+from uvmaps.image_io import atomic_path
 
 __all__ = ["CsvLog", "plot_losses"]
 

@@ -27,11 +27,11 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from envmaps.image_io import atomic_path
 from relightify.presets import PresetName
 from relightify.training.logs import CsvLog, plot_losses
 from relightify.training.runtime import Runtime
 from relightify.training.state import TrainState, load_train_state, save_train_state
+from uvmaps.image_io import atomic_path
 
 __all__ = [
     "ConfigMismatchError",

@@ -1,4 +1,4 @@
-"""Image files and colour encodings shared by every layer: EXR (linear), PNG (8/16-bit), sRGB.
+"""Image files shared by every layer: EXR (linear float), PNG (8/16-bit, already encoded).
 
 Writes are atomic: the data go to a temporary file in the destination folder, which is then
 renamed over the target, so that a killed process never leaves a half-written image.
@@ -18,10 +18,8 @@ import OpenEXR
 __all__ = [
     "ImageFileError",
     "atomic_path",
-    "linear_to_srgb",
     "read_exr",
     "read_png",
-    "srgb_to_linear",
     "write_exr",
     "write_png",
 ]
@@ -29,18 +27,6 @@ __all__ = [
 
 class ImageFileError(ValueError):
     """An image that cannot be read or written; the message names the file."""
-
-
-def srgb_to_linear(x: np.ndarray) -> np.ndarray:
-    """IEC 61966-2-1 sRGB decoding of values in [0, 1]."""
-    x = np.asarray(x, dtype=np.float32)
-    return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4).astype(np.float32)
-
-
-def linear_to_srgb(x: np.ndarray) -> np.ndarray:
-    """IEC 61966-2-1 sRGB encoding; input clipped to [0, 1]."""
-    x = np.clip(np.asarray(x, dtype=np.float32), 0.0, 1.0)
-    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1 / 2.4) - 0.055).astype(np.float32)
 
 
 _UMASK = os.umask(0)
