@@ -23,6 +23,7 @@ from datagen.uv_raster import rasterize_uv
 from envmaps.io import EnvmapError, list_envmaps, read_envmap
 from envmaps.latlong import normalise_exposure
 from uvmaps.conventions import camera_encode, linear_to_srgb
+from uvmaps.figures import image_grid
 from uvmaps.image_io import atomic_path, write_exr, write_png
 
 __all__ = ["DemoConfig", "main"]
@@ -42,23 +43,6 @@ class DemoConfig:
     max_depth: int = 4
     rotation_deg: float = 0.0
     seed: int = 0
-
-
-def _contact_sheet(path: Path, panels: dict[str, np.ndarray]) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, len(panels), figsize=(3 * len(panels), 3.3))
-    for ax, (title, image) in zip(axes, panels.items(), strict=True):
-        ax.imshow(np.clip(image, 0, 1), cmap="gray" if image.ndim == 2 else None, vmin=0, vmax=1)
-        ax.set_title(title, fontsize=9)
-        ax.axis("off")
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=100, format="png")
-    plt.close(fig)
 
 
 def run(cfg: DemoConfig) -> dict:
@@ -84,15 +68,13 @@ def run(cfg: DemoConfig) -> dict:
     write_png(out / "specular_albedo.png", maps.specular_albedo)
     write_png(out / "normals.png", (maps.normals + 1) / 2)
     write_png(out / "face_mask.png", raster.face_mask.astype(np.float32))
-    _contact_sheet(
-        out / "contact_sheet.png",
-        {
-            "T (camera)": shown,
-            "diffuse albedo": linear_to_srgb(maps.diffuse_albedo),
-            "specular albedo": maps.specular_albedo[..., 0],
-            "normals": (maps.normals + 1) / 2,
-        },
-    )
+    panels = {
+        "T (camera)": shown,
+        "diffuse albedo": linear_to_srgb(maps.diffuse_albedo),
+        "specular albedo": maps.specular_albedo[..., 0],
+        "normals": (maps.normals + 1) / 2,
+    }
+    image_grid(out / "contact_sheet.png", [panels], panel_size=(3.0, 3.3))
     summary = {
         "config": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()},
         "envmap": str(env_path),

@@ -16,7 +16,7 @@ import numpy as np
 import tyro
 
 from datagen.render_uv import pack_sample
-from uvmaps.image_io import atomic_path
+from uvmaps.figures import image_grid
 
 __all__ = ["PreviewConfig", "contact_sheet", "main"]
 
@@ -35,32 +35,20 @@ class PreviewConfig:
 
 
 def contact_sheet(dataset: Path, ids: list[str], records: dict[str, dict], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    titles = ("T (camera)", "diffuse albedo", "specular albedo", "normals")
-    fig, axes = plt.subplots(len(ids), 4, figsize=(8, 2.15 * len(ids)), squeeze=False)
-    for row, sample_id in enumerate(ids):
+    rows, labels = [], []
+    for sample_id in ids:
         packed, _ = pack_sample(dataset / "samples" / sample_id)
-        panels = (packed[..., 0:3], packed[..., 3:6], packed[..., 6], packed[..., 7:10])
-        for col, (ax, image) in enumerate(zip(axes[row], panels, strict=True)):
-            ax.imshow(image, cmap="gray" if image.ndim == 2 else None, vmin=0, vmax=1)
-            ax.set_xticks([])
-            ax.set_yticks([])
-            if row == 0:
-                ax.set_title(titles[col], fontsize=9)
+        rows.append([packed[..., 0:3], packed[..., 3:6], packed[..., 6], packed[..., 7:10]])
         r = records[sample_id]
-        axes[row, 0].set_ylabel(
+        labels.append(
             f"{sample_id} ({r['split']})\n{Path(r['envmap']).stem}\n"
-            f"rot {r['rotation_deg']:.0f}°, exp {r['exposure']:.2f}",
-            fontsize=7,
+            f"rot {r['rotation_deg']:.0f}°, exp {r['exposure']:.2f}"
         )
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    image_grid(
+        path, rows,
+        col_titles=("T (camera)", "diffuse albedo", "specular albedo", "normals"),
+        row_labels=labels, panel_size=(2.0, 2.15), dpi=110, label_fontsize=7,
+    )  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -24,6 +24,7 @@ from datagen.uv_raster import rasterize_uv
 from envmaps.io import EnvmapError, read_envmap
 from envmaps.latlong import normalise_exposure
 from uvmaps.conventions import camera_encode, linear_to_srgb
+from uvmaps.figures import image_grid
 from uvmaps.image_io import atomic_path
 
 __all__ = ["PreviewFacesConfig", "main"]
@@ -48,30 +49,6 @@ class PreviewFacesConfig:
 def _camera(res: int) -> Camera:
     return Camera.look_at((0.22, 0.05, 0.5), (0.0, -0.02, 0.0), fov_x_deg=28, width=res,
                           height=res)  # fmt: skip
-
-
-def _sheet(rows: list[dict], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    titles = ("diffuse albedo", "specular albedo", "normals", "UV bake", "render")
-    fig, axes = plt.subplots(len(rows), 5, figsize=(10, 2.1 * len(rows)), squeeze=False)
-    for r, row in enumerate(rows):
-        for c, key in enumerate(("ad", "as", "n", "bake", "render")):
-            ax = axes[r, c]
-            image = row[key]
-            ax.imshow(image, cmap="gray" if image.ndim == 2 else None, vmin=0, vmax=1)
-            ax.set_xticks([])
-            ax.set_yticks([])
-            if r == 0:
-                ax.set_title(titles[c], fontsize=9)
-        axes[r, 0].set_ylabel(f"{row['name']}\nITA {row['ita']:.0f}°\n{row['class']}", fontsize=8)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=100, format="png")
-    plt.close(fig)
 
 
 def run(cfg: PreviewFacesConfig) -> Path:
@@ -99,7 +76,13 @@ def run(cfg: PreviewFacesConfig) -> Path:
         })  # fmt: skip
         records.append({"name": s.name, "ita": face.reflectance.ita,
                         "reflectance": face.reflectance.params.to_dict()})  # fmt: skip
-    _sheet(rows, cfg.out / "faces.png")
+    image_grid(
+        cfg.out / "faces.png",
+        [[row[key] for key in ("ad", "as", "n", "bake", "render")] for row in rows],
+        col_titles=("diffuse albedo", "specular albedo", "normals", "UV bake", "render"),
+        row_labels=[f"{row['name']}\nITA {row['ita']:.0f}°\n{row['class']}" for row in rows],
+        panel_size=(2.0, 2.1),
+    )
     with atomic_path(cfg.out / "faces.json") as tmp:
         tmp.write_text(json.dumps(records, indent=1))
     return cfg.out / "faces.png"

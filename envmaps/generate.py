@@ -26,7 +26,8 @@ from envmaps.latlong import mean_radiance
 from envmaps.sources import AreaLight, PointLamp, Room, Softbox, interior, overcast_sky, studio
 from envmaps.sunsky import bake_sunsky
 from uvmaps.conventions import linear_to_srgb, luminance
-from uvmaps.image_io import atomic_path, write_png
+from uvmaps.figures import image_grid
+from uvmaps.image_io import atomic_path
 
 __all__ = ["GenerateConfig", "MapRecord", "MapSpec", "default_specs", "generate", "main"]
 
@@ -283,23 +284,11 @@ def tone_map(envmap: np.ndarray, key: float = 0.18) -> np.ndarray:
 
 def write_contact_sheet(path: Path, maps: list[tuple[str, np.ndarray]], columns: int = 4) -> None:
     """Tone-mapped thumbnails with their names, as an 8-bit PNG (deterministic bytes)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    rows = -(-len(maps) // columns)
-    fig, axes = plt.subplots(rows, columns, figsize=(3.2 * columns, 1.85 * rows), dpi=100)
-    for ax in np.ravel(axes):
-        ax.axis("off")
-    for ax, (name, envmap) in zip(np.ravel(axes), maps, strict=False):
-        ax.imshow(tone_map(envmap), interpolation="nearest")
-        ax.set_title(name, fontsize=8)
-    fig.tight_layout(pad=0.4)
-    fig.canvas.draw()
-    image = np.asarray(fig.canvas.buffer_rgba())[..., :3].astype(np.float64) / 255.0
-    plt.close(fig)
-    write_png(path, image)
+    rows = [
+        {name: tone_map(envmap) for name, envmap in maps[i : i + columns]}
+        for i in range(0, len(maps), columns)
+    ]
+    image_grid(path, rows, panel_size=(3.2, 1.85), fontsize=8, interpolation="nearest")
 
 
 def _format_params(params: dict) -> str:

@@ -34,6 +34,7 @@ import tyro
 from relightify.complete import complete, default_params, sample_prior
 from relightify.inpaint import INPAINTING, UNCONDITIONAL, algorithm
 from uvmaps.conventions import from_network
+from uvmaps.figures import image_grid
 from uvmaps.image_io import ImageFileError, atomic_path, read_png, write_png
 
 __all__ = ["MAP_FILES", "SampleConfig", "main", "run"]
@@ -165,29 +166,6 @@ def _write_maps(folder: Path, maps: dict[str, np.ndarray]) -> None:
         write_png(folder / MAP_FILES[name], image)
 
 
-def _contact_sheet(path: Path, rows: list[dict[str, np.ndarray]]) -> None:
-    """One row of titled panels per entry (H, W) or (H, W, 3) in [0, 1]."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    cols = len(rows[0])
-    fig, axes = plt.subplots(len(rows), cols, figsize=(2.6 * cols, 2.8 * len(rows)), squeeze=False)
-    for r, row in enumerate(rows):
-        for ax, (title, image) in zip(axes[r], row.items(), strict=True):
-            image = image[..., 0] if image.ndim == 3 and image.shape[2] == 1 else image
-            ax.imshow(
-                np.clip(image, 0, 1), cmap="gray" if image.ndim == 2 else None, vmin=0, vmax=1
-            )
-            ax.set_title(title, fontsize=9)
-            ax.axis("off")
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=100, format="png")
-    plt.close(fig)
-
-
 def _load_model(cfg: SampleConfig):
     from relightify.model import DEFAULT_CHECKPOINT, LatentModel
 
@@ -215,7 +193,7 @@ def _complete(cfg: SampleConfig, model, name: str, params) -> dict:
     _write_maps(cfg.out, out_maps)
     write_png(cfg.out / "known_mask.png", known.astype(np.float32))
     shown = {"partial T": texture * known[..., None], "known mask": known.astype(np.float32)}
-    _contact_sheet(cfg.out / "contact_sheet.png", [{**shown, **out_maps}])
+    image_grid(cfg.out / "contact_sheet.png", [{**shown, **out_maps}], panel_size=(2.6, 2.8))
     return {
         "model_calls": result.model_calls,
         "seconds": round(result.seconds, 3),
@@ -233,7 +211,7 @@ def _prior(cfg: SampleConfig, model, name: str, params) -> dict:
         out_maps = _to_disk(result.maps[i], model.map_channels)
         _write_maps(cfg.out / f"sample_{i:03d}", out_maps)
         rows.append({f"{i}: {k}": v for k, v in out_maps.items()})
-    _contact_sheet(cfg.out / "contact_sheet.png", rows)
+    image_grid(cfg.out / "contact_sheet.png", rows, panel_size=(2.6, 2.8))
     return {"model_calls": result.model_calls, "seconds": round(result.seconds, 3)}
 
 
