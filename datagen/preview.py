@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import tyro
 
-from datagen.render_uv import pack_sample
+from datagen.dataset.pack import pack_sample
 from uvmaps.figures import image_grid
 
 __all__ = ["PreviewConfig", "contact_sheet", "main"]

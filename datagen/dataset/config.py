@@ -1,0 +1,63 @@
+"""The dataset command's typed config and its error (imported by every part and the command)."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+__all__ = ["DEFAULT_ENVMAPS", "DatasetError", "RenderUVConfig"]
+
+DEFAULT_ENVMAPS = Path(__file__).resolve().parents[2] / "envmaps"
+
+
+class DatasetError(ValueError):
+    """Bad configuration or input; the message names the option or the file."""
+
+
+@dataclass
+class RenderUVConfig:
+    envmaps: Path = DEFAULT_ENVMAPS
+    """Folder of lat-long HDR environment maps (.exr, .hdr)."""
+    out: Path = Path("data/default")
+    """Output folder."""
+    num_subjects: int = 200
+    """Faces drawn from the embedded model (ignored with --subjects, which uses all)."""
+    per_subject: int = 4
+    """Environment maps (samples) per subject."""
+    res: int = 128
+    """Square UV size of every map."""
+    spp: int = 64
+    """Samples per texel."""
+    max_depth: int = 3
+    """Path depth (Mitsuba's convention: 2 = direct light, 3 = one extra bounce)."""
+    view: Literal["normal", "camera"] = "normal"
+    """Texels seen head-on ("normal") or from a frontal camera 0.6 m away ("camera")."""
+    seed: int = 0
+    subjects: Path | None = None
+    """A bring-your-own subject set (folder of subject folders) instead of the embedded model."""
+    augment_skin: float = 0.5
+    """Probability of histogram skin-tone augmentation of a subject's diffuse albedo."""
+    split: tuple[float, float, float] = (0.8, 0.1, 0.1)
+    """Train, val and test fractions (of subjects, and of environment maps)."""
+    exposure_ev: tuple[float, float] = (-1.0, 1.0)
+    """Range of the random exposure in stops, applied to each map after normalising it to
+    mean radiance 1."""
+    shard: str = "0/1"
+    """Render only subjects i, i + N, i + 2N, ... of "i/N"; shards share --out."""
+    workers: int = 1
+    """Processes rendering in parallel on this machine."""
+    variant: str | None = None
+    """Mitsuba variant override, e.g. llvm_ad_rgb or cuda_ad_rgb (default: automatic)."""
+    camera_distance: float = 0.6
+    """Distance of the frontal camera for --view camera, metres."""
+
+    def content(self) -> dict:
+        """The settings that determine the dataset's bytes (not shard, workers, variant)."""
+        skip = {"shard", "workers", "variant", "out"}
+        return {
+            k: (str(v) if isinstance(v, Path) else list(v) if isinstance(v, tuple) else v)
+            for k, v in dataclasses.asdict(self).items()
+            if k not in skip
+        }

@@ -1,0 +1,56 @@
+"""The dataset's inputs, read and validated before anything is written (errors name the file)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from datagen.dataset.config import DatasetError, RenderUVConfig
+from datagen.subjects import Subject, list_subjects, load_subject
+from envmaps.io import list_envmaps, read_envmap
+
+__all__ = ["byo_subject", "load_envmaps", "subject_names"]
+
+
+def load_envmaps(folder: Path) -> dict[str, np.ndarray]:
+    """Every map of the folder, read and validated (errors name the file)."""
+    maps = {}
+    for path in list_envmaps(folder):
+        maps[path.name] = read_envmap(path)
+    return maps
+
+
+def subject_names(cfg: RenderUVConfig) -> tuple[list[str], dict[str, Path]]:
+    """The subjects' names, and the folder of each bring-your-own subject (all validated)."""
+    if cfg.subjects is None:
+        names = [f"face_{i:04d}" for i in range(cfg.num_subjects)]
+        return names, {}
+    folders = list_subjects(cfg.subjects)
+    if not folders:
+        raise DatasetError(f"{cfg.subjects}: no subject folders (with mesh.obj) inside")
+    for folder in folders:  # validate all before anything is written
+        load_subject(folder)
+    return [f.name for f in folders], {f.name: f for f in folders}
+
+
+def _resize(image: np.ndarray, res: int, order: int = 1) -> np.ndarray:
+    if image.shape[0] == res and image.shape[1] == res:
+        return image
+    from skimage.transform import resize
+
+    return resize(image, (res, res, image.shape[2]), order=order, anti_aliasing=order > 0)
+
+
+def byo_subject(folder: Path, res: int) -> Subject:
+    """A bring-your-own subject with its maps resampled to ``res`` (normals renormalised)."""
+    s = load_subject(folder)
+    normals = _resize(s.normals, res)
+    normals /= np.maximum(np.linalg.norm(normals, axis=-1, keepdims=True), 1e-12)
+    mask = None
+    if s.face_mask is not None:
+        mask = _resize(s.face_mask[..., None].astype(np.float32), res, order=0)[..., 0] > 0.5
+    return Subject(
+        s.name, s.mesh, _resize(s.diffuse_albedo, res).astype(np.float32),
+        _resize(s.specular_albedo, res).astype(np.float32), normals.astype(np.float32), mask,
+    )  # fmt: skip

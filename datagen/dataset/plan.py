@@ -1,0 +1,94 @@
+"""The plan of a dataset: splits and every sample's envmap, rotation, exposure and seed.
+
+Every random draw comes from a generator seeded by ``(seed, stream, subject, sample)``, so a
+sample does not depend on shards, workers, the order of work or interruptions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from datagen.dataset.config import RenderUVConfig
+from envmaps.latlong import sample_exposure, sample_rotation
+
+__all__ = ["SPLITS", "Plan", "SamplePlan", "plan_dataset", "rng"]
+
+SPLITS = ("train", "val", "test")
+# Streams of the seed tree: (seed, stream, subject, sample).
+FACE, SPLIT_SUBJECTS, SPLIT_ENVMAPS, SAMPLE, SKIN, BAKE = range(6)
+
+
+@dataclass
+class SamplePlan:
+    id: str
+    subject: str
+    subject_index: int
+    k: int
+    split: str
+    envmap: str
+    rotation_deg: float
+    exposure: float
+    seed: int
+
+
+@dataclass
+class Plan:
+    subjects: list[str]
+    subject_split: dict[str, str]
+    envmap_split: dict[str, list[str]]
+    envmaps_shared: bool
+    samples: list[SamplePlan] = field(default_factory=list)
+
+
+def rng(seed: int, *stream: int) -> np.random.Generator:
+    """The generator of one stream of the seed tree."""
+    return np.random.default_rng([seed, *stream])
+
+
+def _split_counts(n: int, fractions: tuple[float, float, float]) -> list[int]:
+    """Counts per split summing to n, each non-empty split at least 1 when n allows."""
+    counts = [round(f * n) for f in fractions]
+    for i in (1, 2):
+        if fractions[i] > 0 and counts[i] == 0 and n >= 3:
+            counts[i] = 1
+    counts[0] = n - counts[1] - counts[2]
+    if counts[0] < 1:
+        counts = [n, 0, 0]
+    return counts
+
+
+def _assign(names: list[str], fractions, rng: np.random.Generator) -> dict[str, list[str]]:
+    order = [names[i] for i in rng.permutation(len(names))]
+    counts = _split_counts(len(names), fractions)
+    out, start = {}, 0
+    for split, count in zip(SPLITS, counts, strict=True):
+        out[split] = sorted(order[start : start + count])
+        start += count
+    return out
+
+
+def plan_dataset(cfg: RenderUVConfig, subjects: list[str], envmaps: list[str]) -> Plan:
+    """Splits and every sample's envmap, rotation, exposure and seed: a pure function."""
+    by_split = _assign(subjects, cfg.split, rng(cfg.seed, SPLIT_SUBJECTS))
+    subject_split = {s: split for split, names in by_split.items() for s in names}
+    env_split = _assign(envmaps, cfg.split, rng(cfg.seed, SPLIT_ENVMAPS))
+    shared = any(by_split[s] and not env_split[s] for s in SPLITS)
+    if shared:  # too few maps to keep the splits' lighting apart: all splits share all maps
+        env_split = {s: sorted(envmaps) for s in SPLITS}
+    plan = Plan(subjects, subject_split, env_split, shared)
+    for si, name in enumerate(subjects):
+        split = subject_split[name]
+        pool = env_split[split]
+        stream = rng(cfg.seed, SAMPLE, si)
+        order = stream.permutation(len(pool))
+        for k in range(cfg.per_subject):
+            env = pool[order[k % len(pool)]]
+            rotation = sample_rotation(stream)
+            exposure = sample_exposure(stream, *cfg.exposure_ev)
+            seed = int(np.random.SeedSequence([cfg.seed, BAKE, si, k]).generate_state(1)[0])
+            plan.samples.append(
+                SamplePlan(f"{name}_{k:02d}", name, si, k, split, env, rotation, exposure, seed)
+            )
+    return plan

@@ -1,0 +1,182 @@
+"""One subject's samples: its maps (after skin-tone augmentation), rendered and written atomically.
+
+A sample folder is written under a temporary name (``.tmp-<id>-<host>-<pid>``) and renamed when
+complete, so it appears complete or not at all; :func:`clean_stale_tmp` removes the temporary
+folders of dead processes on this host.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import os
+import shutil
+import socket
+from pathlib import Path
+
+import numpy as np
+
+from datagen.dataset.config import RenderUVConfig
+from datagen.dataset.inputs import byo_subject
+from datagen.dataset.plan import FACE, SKIN, SamplePlan, rng
+from datagen.default_faces import FaceGenerator
+from datagen.subjects import Subject
+from envmaps.io import read_envmap
+from envmaps.latlong import mean_radiance
+from uvmaps.conventions import FACE_MASK_CHANNEL, MAPS
+from uvmaps.image_io import write_exr, write_png
+
+__all__ = ["clean_stale_tmp", "is_done", "make_subject", "render_subject", "sample_dir"]
+
+
+@functools.cache
+def _face_generator(res: int) -> FaceGenerator:
+    return FaceGenerator(res)
+
+
+_BAKER: list = []  # this process's UVBaker, reused across subjects (kernel reuse)
+
+
+def _baker(subject: Subject, raster, env: np.ndarray, max_depth: int):
+    from datagen.default_faces import skin_maps
+    from datagen.uv_bake import UVBaker
+
+    maps = skin_maps(subject)
+    if _BAKER and _BAKER[0].max_depth == max_depth:
+        _BAKER[0].set_subject(subject.mesh, maps, raster)
+    else:
+        _BAKER[:] = [UVBaker(subject.mesh, maps, env, raster=raster, max_depth=max_depth)]
+    return _BAKER[0]
+
+
+def make_subject(cfg: RenderUVConfig, index: int, name: str, folders: dict[str, Path]):
+    """The subject's mesh and maps, after skin-tone augmentation, and its record."""
+    from datagen.skin_spectral import ita_degrees
+    from datagen.skin_tone import match_skin_tone, sample_target_tone
+    from datagen.uv_raster import rasterize_uv
+
+    record: dict = {"name": name}
+    if name in folders:
+        subject = byo_subject(folders[name], cfg.res)
+        record["source"] = str(folders[name])
+    else:
+        face = _face_generator(cfg.res).generate(rng(cfg.seed, FACE, index), name=name)
+        subject = face.subject
+        record.update(
+            source="embedded face model",
+            identity=np.round(face.identity, 6).tolist(),
+            expression=np.round(face.expression, 6).tolist(),
+            reflectance=face.reflectance.params.to_dict(),
+        )
+    raster = rasterize_uv(subject.mesh, cfg.res)
+    face_mask = raster.face_mask
+    if subject.face_mask is not None:
+        face_mask = face_mask & subject.face_mask
+    raster.face_mask = face_mask
+    skin = rng(cfg.seed, SKIN, index)
+    augment = bool(skin.random() < cfg.augment_skin)
+    target = sample_target_tone(skin)
+    ita_before = float(ita_degrees(subject.diffuse_albedo, face_mask))
+    ita_after = ita_before
+    if augment:
+        # Re-tone all of the head's skin (every covered texel), not only the face region:
+        # the albedo map is learnt over the whole layout, and a seam at the face-mask edge
+        # would be learnt with it.
+        match = match_skin_tone(subject.diffuse_albedo, raster.covered, target)
+        subject.diffuse_albedo = np.clip(match.albedo, 0.0, 1.0).astype(np.float32)
+        ita_after = float(ita_degrees(subject.diffuse_albedo, face_mask))
+    record.update(
+        augmented=augment,
+        target_tone=[float(target.melanin), float(target.haemoglobin)] if augment else None,
+        ita_before=round(ita_before, 4),
+        ita_after=round(ita_after, 4),
+    )
+    return subject, raster, record
+
+
+def sample_dir(out: Path, sample_id: str) -> Path:
+    return out / "samples" / sample_id
+
+
+def is_done(out: Path, sample_id: str) -> bool:
+    """Whether the sample's folder is complete (it holds record.json, written last)."""
+    return (sample_dir(out, sample_id) / "record.json").is_file()
+
+
+def render_subject(cfg: RenderUVConfig, index: int, name: str, folders: dict[str, Path],
+                   samples: list[SamplePlan]) -> list[str]:  # fmt: skip
+    """Render the subject's unfinished samples; returns the ids written."""
+    from datagen.uv_bake import BakeSettings
+
+    todo = [s for s in samples if not is_done(cfg.out, s.id)]
+    if not todo:
+        return []
+    subject, raster, subject_record = make_subject(cfg, index, name, folders)
+    baker = None
+    written = []
+    env_cache: dict[str, tuple[np.ndarray, float]] = {}
+    for s in todo:
+        if s.envmap not in env_cache:
+            env = read_envmap(cfg.envmaps / s.envmap)
+            scale = 1.0 / max(mean_radiance(env), 1e-12)
+            env_cache[s.envmap] = (env * np.float32(scale), scale)
+        env, scale = env_cache[s.envmap]
+        camera = None
+        if cfg.view == "camera":
+            camera = (0.0, 0.0, cfg.camera_distance)
+        settings = BakeSettings(
+            spp=cfg.spp, max_depth=cfg.max_depth, view=cfg.view, camera_position=camera,
+            seed=s.seed,
+        )  # fmt: skip
+        if baker is None:
+            baker = _baker(subject, raster, env, cfg.max_depth)
+        baker.set_lighting(env, s.rotation_deg, s.exposure)
+        texture = baker.bake(settings)
+        record = {
+            **dataclasses.asdict(s),
+            "envmap_normalisation": scale,
+            "ita_before": subject_record["ita_before"],
+            "ita_after": subject_record["ita_after"],
+            "augmented": subject_record["augmented"],
+            "face_texels": int(raster.face_mask.sum()),
+        }
+        _write_sample(cfg.out, s.id, texture, subject, raster.face_mask, record, subject_record)
+        written.append(s.id)
+    return written
+
+
+def _write_sample(out: Path, sample_id: str, texture, subject: Subject, face_mask, record,
+                  subject_record) -> None:  # fmt: skip
+    final = sample_dir(out, sample_id)
+    tmp = final.parent / f".tmp-{sample_id}-{socket.gethostname()}-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    maps = {"texture": texture, "diffuse_albedo": subject.diffuse_albedo,
+            "specular_albedo": subject.specular_albedo, "normals": subject.normals}  # fmt: skip
+    for name, spec in MAPS.items():
+        write_exr(tmp / spec.file, maps[name])
+    write_png(tmp / FACE_MASK_CHANNEL["file"], face_mask.astype(np.float32))
+    (tmp / "subject.json").write_text(json.dumps(subject_record, indent=1, sort_keys=True))
+    (tmp / "record.json").write_text(json.dumps(record, indent=1, sort_keys=True))
+    try:
+        os.rename(tmp, final)  # atomic: the sample appears complete or not at all
+    except OSError:
+        if not is_done(out, sample_id):
+            raise
+        shutil.rmtree(tmp)  # another process finished it first
+
+
+def clean_stale_tmp(out: Path) -> None:
+    """Remove temporary sample folders of dead processes on this host."""
+    host = socket.gethostname()
+    for tmp in (out / "samples").glob(".tmp-*"):
+        parts = tmp.name.rsplit("-", 2)
+        if len(parts) == 3 and parts[1] == host and parts[2].isdigit():
+            try:
+                os.kill(int(parts[2]), 0)
+            except ProcessLookupError:
+                shutil.rmtree(tmp, ignore_errors=True)
+            except PermissionError:
+                pass
