@@ -68,23 +68,48 @@ class Camera:
         uvw = cam @ np.asarray(self.K).T
         return uvw[:, :2] / uvw[:, 2:3]
 
+    def project_with_depth(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World points (N, 3) -> pixel coordinates (N, 2) as :meth:`project`, and their depths
+        (N,): z in the camera frame, metres (the ``depth`` buffer of :func:`render_camera`)."""
+        cam = np.asarray(points, np.float64) @ np.asarray(self.R).T + np.asarray(self.t)
+        uvw = cam @ np.asarray(self.K).T
+        return uvw[:, :2] / uvw[:, 2:3], cam[:, 2]
+
+    def ray_directions(self, pixels: np.ndarray) -> np.ndarray:
+        """Unit world-space directions (N, 3) of the rays from :attr:`centre` through
+        continuous pixel positions (N, 2) (x right, y down; pixel (i, j) has its centre at
+        (i + 0.5, j + 0.5)), the inverse of :meth:`project`."""
+        p = np.asarray(pixels, np.float64)
+        homogeneous = np.concatenate([p, np.ones((len(p), 1))], axis=1)
+        cam = np.linalg.solve(np.asarray(self.K, np.float64), homogeneous.T).T
+        world = cam @ np.asarray(self.R, np.float64)  # R^T applied to each row
+        return world / np.linalg.norm(world, axis=1, keepdims=True)
+
+    @property
+    def fov_x_deg(self) -> float:
+        """Horizontal field of view in degrees, from ``fx`` and the image width."""
+        return float(np.degrees(2 * np.arctan(0.5 * self.width / np.asarray(self.K)[0, 0])))
+
+    def to_world(self, mi):
+        """Mitsuba's camera-to-world ``look_at`` transform of this pose (see the module)."""
+        R, c = np.asarray(self.R, np.float64), self.centre
+        return mi.ScalarTransform4f().look_at(
+            origin=c.tolist(), target=(c + R[2]).tolist(), up=(-R[1]).tolist()
+        )
+
     def sensor(self, spp: int) -> dict:
         """Mitsuba ``perspective`` sensor dict (box pixel filter, so a pixel is its mean)."""
         mi = load_mitsuba()
-        K, R = np.asarray(self.K, np.float64), np.asarray(self.R, np.float64)
-        fov = float(np.degrees(2 * np.arctan(0.5 * self.width / K[0, 0])))
-        c = self.centre
+        K = np.asarray(self.K, np.float64)
         return {
             "type": "perspective",
             "fov_axis": "x",
-            "fov": fov,
+            "fov": self.fov_x_deg,
             "principal_point_offset_x": float((self.width / 2 - K[0, 2]) / self.width),
             "principal_point_offset_y": float((self.height / 2 - K[1, 2]) / self.height),
             "near_clip": 1e-3,
             "far_clip": 1e3,
-            "to_world": mi.ScalarTransform4f().look_at(
-                origin=c.tolist(), target=(c + R[2]).tolist(), up=(-R[1]).tolist()
-            ),
+            "to_world": self.to_world(mi),
             "film": {
                 "type": "hdrfilm",
                 "width": int(self.width),

@@ -1,31 +1,34 @@
 """The 68-point iBUG landmark map of a face model, found by running dlib on a render of it.
 
-The mean face is rendered with Mitsuba through a frontal pinhole camera (diffuse skin, a
-constant sky and a directional key light for shading cues), dlib's HOG detector and 68-point
-shape predictor find the landmarks in the render, and each landmark becomes the nearest vertex
-of the triangle that the pixel's camera ray hits. Left/right pairs of the iBUG scheme are made
-mirror images of each other through the model's vertex mirror map, and midline points are
-snapped to midline vertices.
+The mean face is rendered with Mitsuba through a frontal :class:`datagen.camera.Camera`
+(diffuse skin, a constant sky and a directional key light for shading cues; the scene comes
+from :mod:`datagen.scene`'s builders), dlib's HOG detector and 68-point shape predictor
+(:mod:`datagen.face_detect`) find the landmarks in the render, and each landmark becomes the
+nearest vertex of the triangle that the pixel's camera ray hits. Left/right pairs of the iBUG
+scheme are made mirror images of each other through the model's vertex mirror map, and midline
+points are snapped to midline vertices. Pixel coordinates are continuous (pixel centres at
++0.5), as :meth:`datagen.camera.Camera.project` and ``ray_directions`` use them.
 
-Needs Mitsuba (through :func:`mitsuba_backend.load_mitsuba`) and the ``faces`` extra
-(``dlib-bin``, ``face-recognition-models``).
+A build step of :mod:`datagen.build_face_model`, not imported by any runtime module. Needs
+Mitsuba (through :func:`mitsuba_backend.load_mitsuba`) and the ``faces`` extra (``dlib-bin``,
+``face-recognition-models``).
 """
 
 from __future__ import annotations
 
-import importlib.util
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
+from datagen.camera import Camera
+from datagen.face_detect import LandmarkError, detect_landmarks
 from datagen.mesh import MeshData
+from datagen.scene import diffuse_bsdf, directional_light_scene, mitsuba_mesh, perspective_sensor
 
 __all__ = [
     "IBUG68_MIRROR",
     "LandmarkError",
     "LandmarkFit",
-    "PinholeCamera",
     "detect_landmarks",
     "fit_landmark_vertices",
     "frontal_camera",
@@ -44,63 +47,13 @@ IBUG68_MIRROR = np.array([*_JAW, *_BROWS, *_NOSE, *_EYES, *_MOUTH])
 SKIN_ALBEDO = (0.62, 0.45, 0.36)  # linear RGB, a light-medium skin tone
 
 
-class LandmarkError(RuntimeError):
-    """dlib found no face, or a tool it needs is missing."""
-
-
-@dataclass(frozen=True)
-class PinholeCamera:
-    """A perspective camera as Mitsuba's ``perspective`` sensor with ``look_at``.
-
-    Pixel coordinates are continuous: x to the right, y down, pixel (i, j) covers
-    [i, i + 1] x [j, j + 1], so its centre is (i + 0.5, j + 0.5).
-    """
-
-    position: tuple[float, float, float]
-    target: tuple[float, float, float]
-    up: tuple[float, float, float] = (0.0, 1.0, 0.0)
-    fov_x_deg: float = 25.0
-    width: int = 512
-    height: int = 512
-
-    def frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Unit vectors (right, up, forward) of the image in world space."""
-        forward = np.subtract(self.target, self.position).astype(float)
-        forward /= np.linalg.norm(forward)
-        right = np.cross(forward, self.up)
-        right /= np.linalg.norm(right)
-        return right, np.cross(right, forward), forward
-
-    @property
-    def focal_px(self) -> float:
-        return 0.5 * self.width / np.tan(0.5 * np.radians(self.fov_x_deg))
-
-    def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Pixel coordinates (N, 2) and depths along the view axis (N,) of points (N, 3)."""
-        right, up, forward = self.frame()
-        d = np.asarray(points, float) - np.asarray(self.position)
-        depth = d @ forward
-        x = 0.5 * self.width + self.focal_px * (d @ right) / depth
-        y = 0.5 * self.height - self.focal_px * (d @ up) / depth
-        return np.stack([x, y], axis=1), depth
-
-    def ray_directions(self, pixels: np.ndarray) -> np.ndarray:
-        """Unit world-space directions (N, 3) of the rays through pixel positions (N, 2)."""
-        right, up, forward = self.frame()
-        p = np.asarray(pixels, float)
-        x = (p[:, 0] - 0.5 * self.width) / self.focal_px
-        y = (0.5 * self.height - p[:, 1]) / self.focal_px
-        d = forward + x[:, None] * right + y[:, None] * up
-        return d / np.linalg.norm(d, axis=1, keepdims=True)
-
-
 def frontal_camera(
     mesh_vertices: np.ndarray, size: int = 512, fov_x_deg: float = 25.0, fill: float = 0.75
-) -> PinholeCamera:
+) -> Camera:
     """A camera on the +Z axis looking at the face (vertices (V, 3), +Y up, facing +Z).
 
     It aims at the middle of the front of the head and stands back far enough that the
-    head's height fills ``fill`` of the image.
+    head's height fills ``fill`` of the image (``size`` x ``size`` pixels).
     """
     v = np.asarray(mesh_vertices, float)
     front = v[v[:, 2] > np.percentile(v[:, 2], 50)]
@@ -108,57 +61,41 @@ def frontal_camera(
     half_height = 0.5 * (v[:, 1].max() - v[:, 1].min())
     distance = half_height / (fill * np.tan(0.5 * np.radians(fov_x_deg))) + v[:, 2].max()
     position = (0.0, float(centre[1]), float(distance))
-    return PinholeCamera(
-        position, tuple(float(c) for c in centre), fov_x_deg=fov_x_deg, width=size, height=size
-    )
+    target = tuple(float(c) for c in centre)
+    return Camera.look_at(position, target, fov_x_deg=fov_x_deg, width=size, height=size)
 
 
 # ----------------------------------------------------------------------------- rendering
 
 
-def mitsuba_mesh(mi, mesh: MeshData, bsdf: dict):
-    """A ``mi.Mesh`` filled from numpy through ``mi.traverse`` (no UVs needed)."""
-    props = mi.Properties()
-    props["bsdf"] = mi.load_dict(bsdf)
-    shape = mi.Mesh(
-        mesh.name, len(mesh.vertices), len(mesh.faces), props=props, has_vertex_normals=True
-    )
-    params = mi.traverse(shape)
-    params["vertex_positions"] = type(params["vertex_positions"])(mesh.vertices.ravel())
-    params["faces"] = type(params["faces"])(mesh.faces.astype(np.uint32).ravel())
-    params["vertex_normals"] = type(params["vertex_normals"])(mesh.normals.ravel())
-    params.update()
-    return shape
-
-
-def landmark_scene_dict(mi, mesh: MeshData, camera: PinholeCamera, spp: int = 32) -> dict:
+def landmark_scene_dict(mi, mesh: MeshData, camera: Camera, spp: int = 32) -> dict:
     """The Mitsuba scene of a landmark render: the mesh, a diffuse skin BSDF, a constant sky
     and a directional key light from the upper left front, seen by ``camera``."""
-    bsdf = {"type": "diffuse", "reflectance": {"type": "rgb", "value": list(SKIN_ALBEDO)}}
-    return {
-        "type": "scene",
-        "integrator": {"type": "path", "max_depth": 3},
-        "sensor": {
-            "type": "perspective",
-            "fov": camera.fov_x_deg,
-            "fov_axis": "x",
-            "to_world": mi.ScalarTransform4f().look_at(
-                origin=camera.position, target=camera.target, up=camera.up
-            ),
-            "film": {"type": "hdrfilm", "width": camera.width, "height": camera.height},
-            "sampler": {"type": "independent", "sample_count": spp, "seed": 0},
-        },
-        "head": mitsuba_mesh(mi, mesh, bsdf),
-        "sky": {"type": "constant", "radiance": {"type": "rgb", "value": [0.35, 0.35, 0.35]}},
-        "key": {
-            "type": "directional",
-            "direction": [0.35, -0.45, -1.0],  # light travels down, to the right and back
-            "irradiance": {"type": "rgb", "value": [2.2, 2.2, 2.2]},
-        },
-    }
+    K = np.asarray(camera.K, np.float64)
+    sensor = perspective_sensor(
+        camera.to_world(mi),
+        camera.fov_x_deg,
+        camera.width,
+        camera.height,
+        spp,
+        principal_point_offset=(
+            (camera.width / 2 - K[0, 2]) / camera.width,
+            (camera.height / 2 - K[1, 2]) / camera.height,
+        ),
+        seed=0,
+    )
+    shape = mitsuba_mesh(mi, mesh, diffuse_bsdf(SKIN_ALBEDO), texcoords=False)
+    return directional_light_scene(
+        shape,
+        sensor,
+        sky_radiance=0.35,
+        light_direction=(0.35, -0.45, -1.0),  # light travels down, to the right and back
+        light_irradiance=2.2,
+        max_depth=3,
+    )
 
 
-def render_landmark_image(mesh: MeshData, camera: PinholeCamera, spp: int = 32):
+def render_landmark_image(mesh: MeshData, camera: Camera, spp: int = 32):
     """Render ``mesh``: returns (sRGB uint8 image (H, W, 3), the loaded Mitsuba scene)."""
     from mitsuba_backend import load_mitsuba
     from uvmaps.conventions import linear_to_srgb
@@ -168,40 +105,6 @@ def render_landmark_image(mesh: MeshData, camera: PinholeCamera, spp: int = 32):
     linear = np.asarray(mi.render(scene), np.float32)[..., :3]
     image = np.round(255 * linear_to_srgb(linear)).astype(np.uint8)
     return image, scene
-
-
-# ----------------------------------------------------------------------------- dlib
-
-
-def shape_predictor_path() -> Path:
-    """dlib's 68-point model file inside the ``face_recognition_models`` package."""
-    spec = importlib.util.find_spec("face_recognition_models")
-    if spec is None or not spec.submodule_search_locations:
-        raise LandmarkError(
-            "install the 'faces' extra: pip install dlib-bin face-recognition-models"
-        )
-    path = Path(next(iter(spec.submodule_search_locations))) / "models"
-    path = path / "shape_predictor_68_face_landmarks.dat"
-    if not path.is_file():
-        raise LandmarkError(f"{path}: dlib's 68-point shape predictor is missing")
-    return path
-
-
-def detect_landmarks(image: np.ndarray) -> tuple[np.ndarray, float]:
-    """dlib's 68 landmarks (68, 2) in continuous pixel coordinates (pixel centres at +0.5) of
-    the best-scoring face in an sRGB uint8 image (H, W, 3), and that face's detector score."""
-    try:
-        import dlib
-    except ImportError as err:
-        raise LandmarkError("install the 'faces' extra: pip install dlib-bin") from err
-    detector = dlib.get_frontal_face_detector()
-    boxes, scores, _ = detector.run(np.ascontiguousarray(image), 1, -0.5)
-    if len(boxes) == 0:
-        raise LandmarkError("dlib's HOG detector found no face in the render")
-    best = int(np.argmax(scores))
-    shape = dlib.shape_predictor(str(shape_predictor_path()))(image, boxes[best])
-    points = np.array([[p.x, p.y] for p in shape.parts()], float)
-    return points + 0.5, float(scores[best])  # dlib indexes pixels by their centres
 
 
 # ----------------------------------------------------------------------------- vertex map
@@ -217,7 +120,7 @@ class LandmarkFit:
     projected: np.ndarray
     errors_px: np.ndarray
     score: float
-    camera: PinholeCamera
+    camera: Camera
     image: np.ndarray = field(repr=False)
 
 
@@ -235,17 +138,17 @@ def _cast(mi, scene, origin: np.ndarray, directions: np.ndarray) -> tuple[np.nda
     return prim, np.asarray(si.p).T.reshape(n, 3), np.where(valid, np.asarray(si.t), np.inf)
 
 
-def _visible_vertices(mi, scene, camera: PinholeCamera, vertices: np.ndarray) -> np.ndarray:
+def _visible_vertices(mi, scene, camera: Camera, vertices: np.ndarray) -> np.ndarray:
     """(V,) bool: vertices that the camera sees (the first hit along their ray is them)."""
-    offset = vertices - np.asarray(camera.position)
+    offset = vertices - camera.centre
     distance = np.linalg.norm(offset, axis=1)
-    _, _, t = _cast(mi, scene, camera.position, offset / distance[:, None])
+    _, _, t = _cast(mi, scene, camera.centre, offset / distance[:, None])
     return t >= distance - 1e-4
 
 
 def _vertex_at_pixels(mi, scene, camera, mesh: MeshData, pixels: np.ndarray) -> np.ndarray:
     """For each pixel (N, 2): the vertex of the hit triangle nearest to the hit point."""
-    prim, hit, _ = _cast(mi, scene, camera.position, camera.ray_directions(pixels))
+    prim, hit, _ = _cast(mi, scene, camera.centre, camera.ray_directions(pixels))
     if (prim < 0).any():
         raise LandmarkError(f"{int((prim < 0).sum())} landmark rays miss the mesh")
     corners = mesh.faces[prim]
@@ -254,7 +157,7 @@ def _vertex_at_pixels(mi, scene, camera, mesh: MeshData, pixels: np.ndarray) -> 
 
 
 def symmetric_landmark_vertices(
-    mi, scene, camera: PinholeCamera, mesh: MeshData, mirror: np.ndarray, detected: np.ndarray
+    mi, scene, camera: Camera, mesh: MeshData, mirror: np.ndarray, detected: np.ndarray
 ) -> np.ndarray:
     """Landmark vertices (68,) consistent with the mirror map.
 
@@ -298,6 +201,6 @@ def fit_landmark_vertices(model, size: int = 512, spp: int = 32) -> LandmarkFit:
         vertices = symmetric_landmark_vertices(
             mi, scene, camera, mesh, model.mirror_vertex, detected
         )
-    projected, _ = camera.project(mesh.vertices[vertices])
+    projected = camera.project(mesh.vertices[vertices])
     errors = np.linalg.norm(projected - detected, axis=1)
     return LandmarkFit(vertices, detected, projected, errors, score, camera, image)

@@ -2,7 +2,8 @@
 
 Every function here returns a plain dict (or a Mitsuba mesh object to put in one) and touches
 no file; ``mi.load_dict`` turns the dict into a scene. The camera and UV renderers both use
-these, so that a UV bake and a camera image see exactly the same scene.
+these, so that a UV bake and a camera image see exactly the same scene; the landmark render of
+:mod:`datagen.face_landmarks` (diffuse skin, grey sky, one directional light) is built here too.
 
 The skin BSDF (why this one)
 ----------------------------
@@ -42,9 +43,12 @@ from envmaps.latlong import to_mitsuba_rows
 
 __all__ = [
     "SKIN_ROUGHNESS",
+    "diffuse_bsdf",
+    "directional_light_scene",
     "envmap_emitter",
     "mitsuba_mesh",
     "path_integrator",
+    "perspective_sensor",
     "scene_dict",
     "skin_bsdf",
 ]
@@ -53,11 +57,16 @@ SKIN_ROUGHNESS = 0.35
 """Default GGX alpha of the skin's specular lobe (Weyrich et al. 2006)."""
 
 
-def mitsuba_mesh(mi: ModuleType, mesh: MeshData, bsdf: dict[str, Any] | None = None):
-    """A ``mi.Mesh`` with positions, normals and texcoords from ``mesh``.
+def mitsuba_mesh(
+    mi: ModuleType, mesh: MeshData, bsdf: dict[str, Any] | None = None, *, texcoords: bool = True
+):
+    """A ``mi.Mesh`` with positions, normals and (unless ``texcoords`` is False) texcoords
+    from ``mesh``.
 
     Mitsuba's bitmaps put v = 0 on the top image row, so texcoords are stored as (u, 1 - v):
     a lookup at a texel centre then reads exactly that texel of a map stored row 0 = top.
+    Without texcoords Mitsuba builds each hit's tangent frame from the normal alone, so a
+    texture-free render (the landmark render) does not depend on the UV layout.
     """
     props = mi.Properties()
     if bsdf is not None:
@@ -68,16 +77,14 @@ def mitsuba_mesh(mi: ModuleType, mesh: MeshData, bsdf: dict[str, Any] | None = N
         face_count=len(mesh.faces),
         props=props,
         has_vertex_normals=True,
-        has_vertex_texcoords=True,
+        has_vertex_texcoords=texcoords,
     )
     params = mi.traverse(m)
-    uv = np.stack([mesh.uv[:, 0], 1.0 - mesh.uv[:, 1]], -1)
-    for key, value in (
-        ("vertex_positions", mesh.vertices),
-        ("vertex_normals", mesh.normals),
-        ("vertex_texcoords", uv),
-        ("faces", mesh.faces.astype(np.uint32)),
-    ):
+    arrays = [("vertex_positions", mesh.vertices), ("vertex_normals", mesh.normals)]
+    if texcoords:
+        arrays.append(("vertex_texcoords", np.stack([mesh.uv[:, 0], 1.0 - mesh.uv[:, 1]], -1)))
+    arrays.append(("faces", mesh.faces.astype(np.uint32)))
+    for key, value in arrays:
         params[key] = type(params[key])(np.ascontiguousarray(value).ravel())
     params.update()
     return m
@@ -156,3 +163,64 @@ def scene_dict(
     if sensor is not None:
         scene["sensor"] = sensor
     return scene
+
+
+def diffuse_bsdf(albedo: tuple[float, float, float]) -> dict[str, Any]:
+    """A Lambertian BSDF of one linear RGB reflectance in [0, 1]."""
+    return {"type": "diffuse", "reflectance": {"type": "rgb", "value": [float(a) for a in albedo]}}
+
+
+def perspective_sensor(
+    to_world,
+    fov_x_deg: float,
+    width: int,
+    height: int,
+    spp: int,
+    *,
+    principal_point_offset: tuple[float, float] = (0.0, 0.0),
+    seed: int = 0,
+) -> dict[str, Any]:
+    """A ``perspective`` sensor (horizontal field of view in degrees, principal point offsets
+    as fractions of the image size, ``to_world`` a Mitsuba transform such as
+    :meth:`datagen.camera.Camera.to_world`) with Mitsuba's default pixel filter (Gaussian),
+    clip planes and RGBA film, and an ``independent`` sampler of fixed ``seed``.
+
+    :meth:`datagen.camera.Camera.sensor` is the box-filtered variant for camera renders."""
+    return {
+        "type": "perspective",
+        "fov": float(fov_x_deg),
+        "fov_axis": "x",
+        "principal_point_offset_x": float(principal_point_offset[0]),
+        "principal_point_offset_y": float(principal_point_offset[1]),
+        "to_world": to_world,
+        "film": {"type": "hdrfilm", "width": int(width), "height": int(height)},
+        "sampler": {"type": "independent", "sample_count": int(spp), "seed": int(seed)},
+    }
+
+
+def directional_light_scene(
+    shape,
+    sensor: dict[str, Any],
+    *,
+    sky_radiance: float,
+    light_direction: tuple[float, float, float],
+    light_irradiance: float,
+    max_depth: int = 3,
+) -> dict[str, Any]:
+    """One shape under a constant grey sky (radiance) and a directional light (irradiance;
+    ``light_direction`` is the way the light travels, world space), seen by ``sensor``."""
+    return {
+        "type": "scene",
+        "integrator": {"type": "path", "max_depth": int(max_depth)},
+        "sensor": sensor,
+        "head": shape,
+        "sky": {
+            "type": "constant",
+            "radiance": {"type": "rgb", "value": [float(sky_radiance)] * 3},
+        },
+        "key": {
+            "type": "directional",
+            "direction": [float(d) for d in light_direction],
+            "irradiance": {"type": "rgb", "value": [float(light_irradiance)] * 3},
+        },
+    }

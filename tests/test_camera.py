@@ -51,6 +51,36 @@ def test_buffers_agree_with_projection(sphere: MeshData) -> None:
         assert np.abs(hit_depth - depth[inside]).max() < 3e-3
 
 
+def test_project_and_ray_directions_agree_with_the_sensor(sphere: MeshData) -> None:
+    """project_with_depth is project plus the depth buffer's z; ray_directions inverts it and
+    equals the direction of the ray Mitsuba's sensor traces through the same pixel."""
+    from mitsuba_backend import load_mitsuba
+
+    mi = load_mitsuba()
+    cam = Camera.look_at((0.05, 0.1, 0.5), (0.0, 0.01, 0.0), fov_x_deg=30, width=96, height=80)
+    cam.K[0, 2] += 17.0  # an off-centre principal point
+    points = sphere.vertices
+    pixels, depth = cam.project_with_depth(points)
+    np.testing.assert_array_equal(pixels, cam.project(points))
+    np.testing.assert_allclose(depth, points @ cam.R[2] + cam.t[2], rtol=0, atol=1e-12)
+    towards = points - cam.centre
+    towards /= np.linalg.norm(towards, axis=1, keepdims=True)
+    np.testing.assert_allclose(cam.ray_directions(pixels), towards, rtol=0, atol=1e-12)
+    # Pixel (i, j) has its centre at (i + 0.5, j + 0.5), as in ray_buffers.
+    grid = np.stack(np.meshgrid(np.arange(0, 96, 7), np.arange(0, 80, 9)), -1).reshape(-1, 2)
+    centres = grid + 0.5
+    sensor = mi.load_dict({"type": "scene", "sensor": cam.sensor(1)}).sensors()[0]
+    film_pos = (centres / [cam.width, cam.height]).astype(np.float32)
+    ray, _ = sensor.sample_ray(
+        0.0, 0.5, mi.Point2f(film_pos[:, 0], film_pos[:, 1]), mi.Point2f(0.5, 0.5)
+    )
+    # Mitsuba starts the ray at the near clip plane, on the line from the camera centre.
+    offset = np.asarray(ray.o).T - cam.centre
+    assert np.abs(np.cross(offset, cam.ray_directions(centres))).max() < 1e-6
+    np.testing.assert_allclose(np.asarray(ray.d).T, cam.ray_directions(centres), atol=1e-5)
+    np.testing.assert_allclose(cam.project(cam.centre + np.asarray(ray.d).T), centres, atol=1e-3)
+
+
 def test_misses_are_marked(sphere: MeshData) -> None:
     cam = Camera.look_at((0.0, 0.0, 0.6), fov_x_deg=40, width=64, height=64)
     render = render_camera(sphere, _textured_maps(16), _window_env(), cam, spp=1)

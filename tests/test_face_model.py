@@ -154,17 +154,14 @@ def test_landmarks_match_dlib_on_the_render(model: FaceModel) -> None:
     pytest.importorskip("dlib")
     if importlib.util.find_spec("face_recognition_models") is None:
         pytest.skip("face-recognition-models is not installed")
-    from datagen.face_landmarks import (
-        detect_landmarks,
-        frontal_camera,
-        render_landmark_image,
-    )
+    from datagen.face_detect import detect_landmarks
+    from datagen.face_landmarks import frontal_camera, render_landmark_image
 
     mesh = model.mesh()
     camera = frontal_camera(mesh.vertices, size=512)
     image, _ = render_landmark_image(mesh, camera, spp=16)
     detected, score = detect_landmarks(image)
-    projected, _ = camera.project(mesh.vertices[model.landmark_vertices])
+    projected = camera.project(mesh.vertices[model.landmark_vertices])
     errors = np.linalg.norm(projected - detected, axis=1)
     assert score > 0.5
     assert np.median(errors) < 3.0 and errors.max() < 12.0, errors.round(1)

@@ -1,6 +1,6 @@
 """From a partial UV texture to a latent constraint, and back: the encode-side helpers.
 
-Latent inpainting leaks at the mask border unless three things are done (see FACTS.md):
+Latent inpainting leaks at the mask border unless three things are done:
 
 1. the known mask goes from UV to latent resolution *conservatively*: a latent cell counts as
    known only when every texel it covers is known (``downsample_known_mask``);
@@ -9,10 +9,8 @@ Latent inpainting leaks at the mask border unless three things are done (see FAC
    the unknown texels *of the UV layout's face region* (``layout_mask``): outside it the map
    is kept as given, which is what the autoencoder saw in training (the texture is black
    there). Filling the background too makes the encoder's input unlike any training map, and
-   that corrupts the known cells themselves: on the compact checkpoint and the default
-   dataset's val split, the known texture latents were then off by an MSE of 0.94 (latents of
-   unit variance) and decoded to 18.3 dB on the known texels, against 0.004 and 31.6 dB with
-   the fill kept to the face (31.8 dB for the full texture encoded);
+   that corrupts the known cells themselves (measured figures: README, "Inpainting
+   samplers");
 3. after decoding, the observed texels can be pasted back (``paste_observed``), since the
    autoencoder does not reproduce them exactly.
 

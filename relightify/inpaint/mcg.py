@@ -21,16 +21,16 @@ official MCG code (and DPS) differentiate the non-squared norm ||r|| with step 1
 the squared loss with alpha = step / (2 ||r||): the step no longer scales with the residual.
 Both are here; the default is the official norm (norm="l2"), since Eq. 9 gives no value of
 alpha and the squared form's useful alpha depends on the latent scale and the size of the
-known region, with step_size 0.5 rather than the official 1.0: on the committed compact
-checkpoint (``benchmarks/tune_mcg_step.py --algorithm mcg``, 8 val subjects, the texture seen on
-62% or 45% of the face) 0.5 gave the best hidden texture (20.5 and 22.0 dB; 1.0: 19.7 and
-22.0; 0.1: 19.6 and 21.1) and the diffuse and specular albedo within 0.4 dB of the best
-setting. The callback reports the residual and the effective alpha every step.
-A constant alpha accumulates over the steps: on the Gaussian exactness test the best alpha
-(squared norm) is about 4 / N, and MCG is then close to exact (KL 0.003 at N = 200, 0.0015
-at 1000), while alpha 5x too large or too small is far off; scale alpha with 1 / N when N
-changes. z0_hat is not clamped (latents are not bounded to [-1, 1]); every step is detached,
-so memory does not grow with the number of steps.
+known region, with step_size 0.5 rather than the official 1.0, the value chosen on the
+committed compact checkpoint by ``benchmarks/tune_mcg_step.py --algorithm mcg``. The callback
+reports the residual and the effective alpha every step. A constant alpha (norm="squared")
+accumulates over the steps, so scale it with 1 / N when the number of steps N changes; the
+best multiple of 1 / N was measured on the Gaussian exactness test
+(``benchmarks/bench_gaussian_kl.py``). z0_hat is not clamped (latents are not bounded to
+[-1, 1]); every step is detached, so memory does not grow with the number of steps.
+
+Measured figures (PSNR of each step on the trained model, KL on the Gaussian): README,
+"Inpainting samplers".
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """MCG with DDIM steps (Relightify, Sec. 3.3 "Note on inpainting algorithm" and Sec. 4.6: N = 200
-of the T = 1000 levels, "roughly 12 seconds" on an RTX 2080 Ti): Eq. 9 with the ancestral
-reverse step (Eq. 9a) replaced by a DDIM step between the levels of a sub-sequence.
+of the T = 1000 levels): Eq. 9 with the ancestral reverse step (Eq. 9a) replaced by a DDIM step
+between the levels of a sub-sequence.
 
 Code name -> paper symbol (Relightify Eq. 9; DDIM: Song, Meng and Ermon 2021):
 
@@ -13,16 +13,14 @@ Code name -> paper symbol (Relightify Eq. 9; DDIM: Song, Meng and Ermon 2021):
     z               m . z_{T_s}^known + (1 - m) . (z_s^unknown - alpha grad) (9b, 9e, 9f)
 
 The step-size convention is the one of ``relightify.inpaint.mcg`` (the non-squared norm, as
-the official MCG code); see there. The default step, 0.5, was measured on the committed
-compact checkpoint (``benchmarks/tune_mcg_step.py``: 8 val subjects, the texture seen on 62% or
-45% of the face): against no gradient (step 0, the replacement method) it gains 4.8 and 7.2 dB
-on the hidden texture, 1.4 and 2.3 dB on the diffuse albedo and 0.4 and 1.0 dB on the specular
-albedo; 1.0 gains a further 0.1-0.2 dB on the texture and 0.2-0.5 dB on the specular albedo
-but loses 0.1 and 1.3 dB on the diffuse albedo; steps of 2 and more lose texture and diffuse
-albedo. With deterministic steps (eta = 0)
-the best constant alpha on the Gaussian exactness test is about 1.7 / N (squared norm), with
-eta = 1 (where this is strided MCG) about 4 / N. The known latent is pasted forward-diffused
-with fresh noise at every level, as in Eq. 9b, whatever eta is.
+the official MCG code); see there. The default step, 0.5, was chosen on the committed compact
+checkpoint with ``benchmarks/tune_mcg_step.py``. A constant alpha (norm="squared") is applied
+once per DDIM step: scale it with 1 / N; its best multiple depends on eta (deterministic steps,
+eta = 0, want a smaller one than eta = 1, where this is strided MCG). The known latent is
+pasted forward-diffused with fresh noise at every level, as in Eq. 9b, whatever eta is.
+
+Measured figures (PSNR against the step on the trained model, KL on the Gaussian, run time):
+README, "Inpainting samplers".
 """
 
 from __future__ import annotations
