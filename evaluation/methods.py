@@ -1,0 +1,227 @@
+"""The completion methods compared on the protocol's inputs, all with one batched interface.
+
+``run_method(name, batch, context, seed)`` takes a ``Batch`` of partial textures (N, res,
+res, 3) in model space with their known masks (N, res, res) and face masks, and returns the
+completed quadruples (N, res, res, 10) in model space [0, 1] (observed texels kept), with the
+model calls and seconds of the work. Classical methods complete the texture only and return
+the context's mean reflectance maps; the samplers predict all four maps in one pass.
+
+    mean        the train split's mean texture, scaled per channel to the observed colour
+    mirror      hidden texels take their mirror texel (u -> 1 - u) where that is observed; the
+                rest is filled smoothly (pull-push)
+    biharmonic  scikit-image's ``inpaint_biharmonic`` of the hidden texels
+    score_sde, repaint, mcg, mcg_ddim   the model's samplers (``relightify.complete``)
+
+Reflectance baselines (``reflectance_baselines``): the train split's mean maps, a classical
+delighting of the partial texture (diffuse albedo), and the flat normal (0, 0, 1).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from uvmaps.conventions import (
+    MAP_CHANNELS,
+    encode_normals,
+    linear_to_srgb,
+    srgb_to_linear,
+    to_network,
+)
+
+__all__ = [
+    "CLASSICAL",
+    "SAMPLERS",
+    "Batch",
+    "Context",
+    "MethodResult",
+    "delight",
+    "run_method",
+    "sampler_params",
+]
+
+CLASSICAL = ("mean", "mirror", "biharmonic")
+SAMPLERS = ("score_sde", "repaint", "mcg", "mcg_ddim")
+
+
+@dataclass
+class Batch:
+    partial: np.ndarray  # (N, res, res, 3) model space, 0 where unknown
+    known: np.ndarray  # (N, res, res) bool
+    face_mask: np.ndarray  # (N, res, res) bool
+
+    def __len__(self) -> int:
+        return len(self.partial)
+
+
+@dataclass
+class Context:
+    """What the methods may use besides the inputs: the train split's mean maps (res, res, 10)
+    in model space, the layout's face mask (res, res), and the model (for the samplers)."""
+
+    mean_maps: np.ndarray
+    layout_mask: np.ndarray
+    model: object | None = None
+    quick: bool = False
+    repaint_levels: int = 100
+
+
+@dataclass
+class MethodResult:
+    maps: np.ndarray  # (N, res, res, 10) model space
+    model_calls: int
+    seconds: float
+
+
+def _fill(image: np.ndarray, known: np.ndarray) -> np.ndarray:
+    """Pull-push fill of (res, res, C) from the known texels (relightify's hole filler)."""
+    import torch
+
+    from relightify.inpaint.latent_constraint import fill_holes
+
+    x = torch.from_numpy(np.ascontiguousarray(image.transpose(2, 0, 1)))[None].float()
+    m = torch.from_numpy(known.astype(np.float32))[None, None]
+    return fill_holes(x, m)[0].numpy().transpose(1, 2, 0)
+
+
+def _with_reflectance(texture: np.ndarray, context: Context) -> np.ndarray:
+    out = np.repeat(context.mean_maps[None], len(texture), 0).astype(np.float32)
+    a, b = MAP_CHANNELS["texture"]
+    out[..., a:b] = texture
+    return out
+
+
+def _mean_texture(batch: Batch, context: Context) -> np.ndarray:
+    a, b = MAP_CHANNELS["texture"]
+    mean = context.mean_maps[..., a:b]
+    out = np.empty_like(batch.partial)
+    for i in range(len(batch)):
+        k = batch.known[i] & batch.face_mask[i]
+        scale = batch.partial[i][k].mean(0) / np.maximum(mean[k].mean(0), 1e-6) if k.any() else 1.0
+        fill = np.clip(mean * scale, 0.0, 1.0)
+        out[i] = np.where(batch.known[i][..., None], batch.partial[i], fill)
+    return out
+
+
+def _mirror(batch: Batch, context: Context) -> np.ndarray:
+    out = np.empty_like(batch.partial)
+    for i in range(len(batch)):
+        known = batch.known[i]
+        mirrored, mknown = batch.partial[i][:, ::-1], known[:, ::-1]
+        image = np.where(known[..., None], batch.partial[i], mirrored * mknown[..., None])
+        have = known | mknown
+        filled = np.where(have[..., None], image, _fill(image, have))
+        out[i] = np.where(context.layout_mask[..., None], filled, image)
+    return out
+
+
+def _biharmonic(batch: Batch, context: Context) -> np.ndarray:
+    from skimage.restoration import inpaint_biharmonic
+
+    out = np.empty_like(batch.partial)
+    for i in range(len(batch)):
+        holes = ~batch.known[i]
+        if not holes.any() or not batch.known[i].any():
+            out[i] = batch.partial[i]
+            continue
+        filled = inpaint_biharmonic(batch.partial[i], holes, channel_axis=-1)
+        out[i] = np.clip(filled, 0.0, 1.0)
+    return out
+
+
+def sampler_params(name: str, quick: bool, repaint_levels: int = 100):
+    """The samplers' settings in the evaluation: their defaults, except RePaint's level count
+    (``repaint_levels``, jump 10 x 10, to bound its cost) and, with ``quick``, far fewer steps
+    (for tests only: the figures then mean nothing)."""
+    from relightify.complete import default_params
+
+    if quick:
+        steps = {"score_sde": 20, "repaint": 10, "mcg": 20, "mcg_ddim": 10}[name]
+        return default_params(name, num_steps=steps, jump_length=3, jump_n_sample=2)
+    if name == "repaint":
+        return default_params(name, num_steps=repaint_levels)
+    return default_params(name)
+
+
+def _sampler(name: str, batch: Batch, context: Context, seed: int) -> MethodResult:
+    import torch
+
+    from relightify.complete import complete
+
+    model = context.model
+    if model is None:
+        raise ValueError(f"method {name} needs the model")
+    res = model.res
+    n = len(batch)
+    maps = torch.zeros(n, 10, res, res)
+    a, b = MAP_CHANNELS["texture"]
+    maps[:, a:b] = to_network(torch.from_numpy(batch.partial).permute(0, 3, 1, 2))
+    known = torch.from_numpy(batch.known.astype(np.float32))[:, None]
+    layout = torch.from_numpy(context.layout_mask.astype(np.float32))[None, None]
+    params = sampler_params(name, context.quick, context.repaint_levels)
+    result = complete(model, maps, {"texture": known}, layout_mask=layout, algorithm=name,
+                      params=params, seed=seed)  # fmt: skip
+    out = result.unit_maps().permute(0, 2, 3, 1).cpu().numpy().astype(np.float32)
+    return MethodResult(out, result.model_calls, result.seconds)
+
+
+def run_method(name: str, batch: Batch, context: Context, seed: int = 0) -> MethodResult:
+    """Complete every input of ``batch`` with method ``name`` (see the module notes)."""
+    if name in SAMPLERS:
+        return _sampler(name, batch, context, seed)
+    fill = {"mean": _mean_texture, "mirror": _mirror, "biharmonic": _biharmonic}.get(name)
+    if fill is None:
+        raise ValueError(f"unknown method {name!r}; expected one of {CLASSICAL + SAMPLERS}")
+    t0 = time.perf_counter()
+    texture = fill(batch, context)
+    return MethodResult(_with_reflectance(texture, context), 0, time.perf_counter() - t0)
+
+
+# ----------------------------------------------------------------------------- reflectance
+
+
+def _sh_basis(n: np.ndarray) -> np.ndarray:
+    """The 9 real spherical harmonics of bands 0-2 at unit normals (..., 3) (Ramamoorthi and
+    Hanrahan 2001, "An efficient representation for irradiance environment maps", Eq. 3)."""
+    x, y, z = n[..., 0], n[..., 1], n[..., 2]
+    return np.stack([
+        0.282095 * np.ones_like(x), 0.488603 * y, 0.488603 * z, 0.488603 * x,
+        1.092548 * x * y, 1.092548 * y * z, 0.315392 * (3 * z * z - 1), 1.092548 * x * z,
+        0.546274 * (x * x - y * y),
+    ], -1)  # fmt: skip
+
+
+def delight(partial: np.ndarray, known: np.ndarray, normals: np.ndarray, face_mask: np.ndarray,
+            mean_albedo: np.ndarray, layout_mask: np.ndarray) -> np.ndarray:  # fmt: skip
+    """Classical delighting of one partial texture -> diffuse albedo (res, res, 3) sRGB.
+
+    The observed texels are linearised (sRGB decoding; the camera gain is 1) and modelled as
+    a Lambertian surface of one albedo lit by a 9-coefficient spherical-harmonics irradiance
+    per channel, fitted by least squares on the true world normals; each texel's albedo is its
+    radiance over the fitted shading, scaled so that its mean over the observed face matches
+    the train split's mean albedo there (lighting and albedo scale cannot be told apart from
+    one image). Hidden texels are mirror-filled, then pull-push filled; clipped to [0, 1]."""
+    obs = known & face_mask
+    linear = srgb_to_linear(partial)
+    if obs.sum() < 9:
+        return mean_albedo.copy()
+    basis = _sh_basis(normals)
+    coef, *_ = np.linalg.lstsq(basis[obs], linear[obs], rcond=None)
+    shading = np.maximum(basis @ coef, 1e-3)
+    albedo = linear / shading
+    target = srgb_to_linear(mean_albedo)[obs].mean(0)
+    albedo *= target / np.maximum(albedo[obs].mean(0), 1e-6)
+    albedo = np.clip(albedo, 0.0, 1.0) * obs[..., None]
+    encoded = linear_to_srgb(albedo) * obs[..., None]
+    batch = Batch(encoded[None], obs[None], face_mask[None])
+    context = Context(np.zeros((*obs.shape, 10), np.float32), layout_mask)
+    return _mirror(batch, context)[0]
+
+
+def flat_normals(shape: tuple[int, int]) -> np.ndarray:
+    """The geometry's own tangent-space normal (0, 0, 1) everywhere, encoded: (res, res, 3)."""
+    n = np.zeros((*shape, 3), np.float32)
+    n[..., 2] = 1.0
+    return encode_normals(n)

@@ -1,0 +1,278 @@
+"""What both table commands share: their config, the cached protocol inputs, the cached
+completions of every method, and one row of metrics per sample x method x yaw.
+
+Cache (``--cache``, default ``results/cache``): ``<protocol key>/inputs/<sample>.npz`` (the
+photographed and unwrapped inputs, ``evaluation.protocol``) and ``<protocol key>/<method
+key>/<sample>.npz`` (one method's completions of every yaw of one sample). Keys hash what
+determines the bytes, so a changed setting never reads a stale file; each file is written
+atomically, so a killed run resumes per sample and method.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from evaluation import methods as M
+from evaluation.metrics import psnr_region, ssim_region
+from evaluation.protocol import (
+    YAWS,
+    ProtocolConfig,
+    ProtocolError,
+    ProtocolInputs,
+    build_inputs,
+    choose_samples,
+    read_manifest,
+)
+from uvmaps.conventions import MAP_CHANNELS
+from uvmaps.image_io import atomic_path
+
+__all__ = ["EvalConfig", "envmap_family", "evaluate", "read_metrics", "write_metrics"]
+
+FAMILIES = (("sunsky", "sun and sky"), ("overcast", "overcast"), ("studio", "studio"),
+            ("interior", "interior"))  # fmt: skip
+
+
+def envmap_family(name: str) -> str:
+    """The family of a shipped environment map from its file name (else "other")."""
+    for prefix, family in FAMILIES:
+        if Path(name).stem.startswith(prefix):
+            return family
+    return "other"
+
+
+@dataclass
+class EvalConfig:
+    data: Path = Path("data/default")
+    """Dataset folder (``datagen.render_uv``); its test split is never seen in training."""
+    checkpoint: Path | None = None
+    """A ``model.safetensors``; default: the shipped compact checkpoint."""
+    out: Path | None = None
+    """Output folder; default ``results/<command>``."""
+    cache: Path = Path("results/cache")
+    """Cache of photographed inputs and completions (shared by the commands)."""
+    samples: int = 6
+    """Test samples (one per subject, the split's maps alternating)."""
+    split: str = "test"
+    methods: tuple[str, ...] = M.CLASSICAL + M.SAMPLERS
+    """Methods to run (classical baselines and the model's samplers)."""
+    repaint_levels: int = 100
+    """RePaint's levels (jump length and count 10 x 10: about 9.6 model calls a level)."""
+    yaws: tuple[int, ...] = YAWS
+    seed: int = 0
+    threads: int = 2
+    """torch CPU threads."""
+    quick: bool = False
+    """2 samples, 3 yaws, small photos, few sampler steps: a smoke run (figures mean nothing)."""
+    from_metrics: bool = False
+    """Rebuild the tables and figures from ``OUT/metrics.csv`` without computing anything."""
+    progress: bool = True
+
+    def protocol(self) -> ProtocolConfig:
+        if self.quick:
+            return ProtocolConfig(photo_size=96, photo_spp=4, fusion_spp=4, yaws=(0, 60, -60))
+        return ProtocolConfig(yaws=tuple(self.yaws))
+
+    def num_samples(self) -> int:
+        return 2 if self.quick else self.samples
+
+
+@dataclass
+class Row:
+    """One line of metrics.csv."""
+
+    sample: str
+    subject: str
+    envmap: str
+    family: str
+    method: str
+    yaw: int
+    observed_share: float
+    psnr: float  # full face texture (observed kept) against the fused multi-view truth
+    ssim: float
+    psnr_hidden: float
+    psnr_observed: float  # the observed texels alone: the unwrap's ceiling
+    psnr_dataset_t: float  # the same against the dataset's normal-view texture T
+    ssim_dataset_t: float
+    psnr_observed_dataset_t: float
+    psnr_diffuse_albedo: float
+    ssim_diffuse_albedo: float
+    psnr_specular_albedo: float
+    ssim_specular_albedo: float
+    psnr_normals: float
+    ssim_normals: float
+    model_calls: float  # per completion
+    seconds: float  # per completion (the batch's time over its size)
+    extra: dict = field(default_factory=dict)
+
+
+def _key(value) -> str:
+    return hashlib.sha256(json.dumps(value, sort_keys=True, default=str).encode()).hexdigest()[:12]
+
+
+def _checkpoint_digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()[:16]
+
+
+class Evaluation:
+    """Loads what the methods need once; serves cached inputs and completions."""
+
+    def __init__(self, cfg: EvalConfig) -> None:
+        import torch
+
+        from relightify.data import PackedSplit
+        from relightify.model import DEFAULT_CHECKPOINT, LatentModel
+
+        torch.set_num_threads(max(1, cfg.threads))
+        self.cfg = cfg
+        self.manifest = read_manifest(cfg.data)
+        self.records = choose_samples(self.manifest, cfg.split, cfg.num_samples())
+        checkpoint = Path(cfg.checkpoint or DEFAULT_CHECKPOINT)
+        needs_model = any(m in M.SAMPLERS for m in cfg.methods)
+        self.model = LatentModel.from_checkpoint(checkpoint) if needs_model else None
+        res = self.model.res if self.model is not None else 64
+        self.protocol = ProtocolConfig(**{**asdict(cfg.protocol()), "res": res})
+        train = PackedSplit(cfg.data, "train", res)
+        mean = torch.zeros(10, res, res)
+        step = 64
+        for start in range(0, len(train), step):
+            maps, _ = train.batch(range(start, min(start + step, len(train))))
+            mean += ((maps + 1.0) * 0.5).sum(0)
+        mean_maps = (mean / len(train)).permute(1, 2, 0).numpy().astype(np.float32)
+        from datagen.face_model import FaceModel
+
+        layout = FaceModel.default().face_mask_texture(res)
+        self.context = M.Context(mean_maps, layout, self.model, cfg.quick, cfg.repaint_levels)
+        root = cfg.cache / f"protocol-{self.protocol.key()}"
+        self.input_dir = root / "inputs"
+        ckpt = _checkpoint_digest(checkpoint) if self.model is not None else None
+        self.method_dirs = {
+            m: root / f"{m}-{_key([m, ckpt, cfg.quick, cfg.repaint_levels, cfg.seed, cfg.data])}"
+            for m in cfg.methods
+        }
+
+    def inputs(self, record: dict, index: int) -> ProtocolInputs:
+        path = self.input_dir / f"{record['id']}.npz"
+        if path.is_file():
+            return ProtocolInputs.load(path)
+        inputs = build_inputs(self.cfg.data, self.manifest, record, self.protocol,
+                              seed=self.cfg.seed + index)  # fmt: skip
+        inputs.save(path)
+        return inputs
+
+    def completions(self, method: str, inputs: ProtocolInputs, index: int) -> dict:
+        path = self.method_dirs[method] / f"{inputs.sample_id}.npz"
+        if path.is_file():
+            with np.load(path, allow_pickle=False) as z:
+                return {"maps": z["maps"], "calls": float(z["calls"]),
+                        "seconds": float(z["seconds"])}  # fmt: skip
+        yaws = list(inputs.partial)
+        batch = M.Batch(
+            np.stack([inputs.partial[y] for y in yaws]),
+            np.stack([inputs.known[y] for y in yaws]),
+            np.repeat(inputs.face_mask[None], len(yaws), 0),
+        )
+        result = M.run_method(method, batch, self.context, seed=self.cfg.seed * 1000 + index)
+        record = {
+            "maps": result.maps.astype(np.float32),
+            "calls": result.model_calls / len(yaws),
+            "seconds": result.seconds / len(yaws),
+        }
+        with atomic_path(path) as tmp, open(tmp, "wb") as f:
+            np.savez_compressed(f, **record)
+        return record
+
+
+def _score(inputs: ProtocolInputs, yaw: int, method: str, maps: np.ndarray, calls: float,
+           seconds: float) -> Row:  # fmt: skip
+    face = inputs.face_mask
+    known = inputs.known[yaw] & face
+    hidden = face & ~known
+    t = slice(*MAP_CHANNELS["texture"])
+    texture, truth_t, fused = maps[..., t], inputs.truth[..., t], inputs.fused_texture
+    figures = {}
+    for name in ("diffuse_albedo", "specular_albedo", "normals"):
+        c = slice(*MAP_CHANNELS[name])
+        figures[f"psnr_{name}"] = psnr_region(maps[..., c], inputs.truth[..., c], face)
+        figures[f"ssim_{name}"] = ssim_region(maps[..., c], inputs.truth[..., c], face)
+    return Row(
+        inputs.sample_id, inputs.subject, inputs.envmap, envmap_family(inputs.envmap), method,
+        yaw, float(known.sum() / max(face.sum(), 1)),
+        psnr_region(texture, fused, face), ssim_region(texture, fused, face),
+        psnr_region(texture, fused, hidden), psnr_region(inputs.partial[yaw], fused, known),
+        psnr_region(texture, truth_t, face), ssim_region(texture, truth_t, face),
+        psnr_region(inputs.partial[yaw], truth_t, known), **figures,
+        model_calls=calls, seconds=seconds,
+    )  # fmt: skip
+
+
+def evaluate(cfg: EvalConfig, extra_methods=None) -> list[Row]:
+    """Every chosen sample x method x yaw, scored; ``extra_methods`` maps a name to a function
+    (inputs, yaw, context) -> maps (res, res, 10) for baselines scored beside the methods."""
+    from tqdm import tqdm
+
+    ev = Evaluation(cfg)
+    rows: list[Row] = []
+    methods = list(cfg.methods)
+    total = len(ev.records) * (len(methods) + 1)
+    bar = tqdm(total=total, desc="evaluation", unit="step", disable=not cfg.progress,
+               dynamic_ncols=True)  # fmt: skip
+    for index, record in enumerate(ev.records):
+        bar.set_postfix_str(f"{record['id']}: inputs")
+        inputs = ev.inputs(record, index)
+        bar.update(1)
+        for method in methods:
+            bar.set_postfix_str(f"{record['id']}: {method}")
+            done = ev.completions(method, inputs, index)
+            for j, yaw in enumerate(inputs.partial):
+                rows.append(_score(inputs, yaw, method, done["maps"][j], done["calls"],
+                                   done["seconds"]))  # fmt: skip
+            bar.update(1)
+        for name, fn in (extra_methods or {}).items():
+            for yaw in inputs.partial:
+                rows.append(_score(inputs, yaw, name, fn(inputs, yaw, ev.context), 0.0, 0.0))
+    bar.close()
+    return rows
+
+
+# ----------------------------------------------------------------------------- metrics.csv
+
+
+def write_metrics(rows: list[Row], path: Path) -> None:
+    names = [f for f in Row.__dataclass_fields__ if f != "extra"]
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(names)
+        for r in rows:
+            writer.writerow([_cell(getattr(r, n)) for n in names])
+
+
+def _cell(value):
+    if isinstance(value, float):
+        return "nan" if math.isnan(value) else f"{value:.6g}"
+    return value
+
+
+def read_metrics(path: Path) -> list[dict]:
+    """metrics.csv -> list of dicts with numbers parsed (``--from-metrics``)."""
+    if not path.is_file():
+        raise ProtocolError(f"{path}: no metrics.csv to rebuild the tables from")
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    for r in rows:
+        for k, v in r.items():
+            if k in ("sample", "subject", "envmap", "family", "method"):
+                continue
+            r[k] = float(v)
+        r["yaw"] = int(r["yaw"])
+    return rows

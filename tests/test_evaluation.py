@@ -1,0 +1,193 @@
+"""The evaluation suite: metrics against scikit-image, the unwrap on a closed-form scene, the
+classical methods on inputs whose answer is known, and the two table commands end to end on a
+tiny dataset (quick mode), including resumption from the cache and --from-metrics."""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+from skimage.metrics import peak_signal_noise_ratio, structural_similarity
+
+from evaluation import methods as M
+from evaluation.metrics import psnr_region, ssim_region
+from evaluation.protocol import area_downsample, unwrap
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_metrics_match_scikit_image() -> None:
+    rng = np.random.default_rng(0)
+    x = rng.random((32, 32, 3))
+    y = np.clip(x + 0.1 * rng.normal(size=x.shape), 0, 1)
+    everywhere = np.ones((32, 32), bool)
+    assert psnr_region(x, y, everywhere) == pytest.approx(
+        peak_signal_noise_ratio(y, x, data_range=1.0), abs=1e-9
+    )
+    # SSIM: Gaussian window sigma 1.5, population statistics; compare per-texel maps away
+    # from the border (scikit-image crops it, we reflect-pad it).
+    _, ref = structural_similarity(x, y, data_range=1.0, channel_axis=-1, gaussian_weights=True,
+                                   sigma=1.5, use_sample_covariance=False, full=True)  # fmt: skip
+    inner = np.zeros((32, 32), bool)
+    inner[6:-6, 6:-6] = True
+    assert ssim_region(x, y, inner) == pytest.approx(ref.mean(-1)[inner].mean(), abs=1e-6)
+    region = rng.random((32, 32)) < 0.5
+    mse = ((x - y) ** 2)[region].mean()
+    assert psnr_region(x, y, region) == pytest.approx(10 * np.log10(1 / mse), abs=1e-9)
+    assert np.isnan(psnr_region(x, y, np.zeros((32, 32), bool)))
+
+
+@dataclass
+class _Render:
+    image: np.ndarray
+    depth: np.ndarray
+    covered: np.ndarray
+
+
+@dataclass
+class _Raster:
+    position: np.ndarray
+    normal: np.ndarray
+    face_mask: np.ndarray
+
+
+def test_unwrap_samples_a_plane_exactly_and_applies_its_tests() -> None:
+    from datagen.camera import Camera
+
+    size = 64
+    cam = Camera.look_at((0.0, 0.0, 1.0), (0.0, 0.0, 0.0), fov_x_deg=40, width=size, height=size)
+    # The photo is linear in pixel coordinates, so bilinear sampling is exact.
+    py, px = np.mgrid[0:size, 0:size] + 0.5
+    image = np.stack([px / size, py / size, 0.5 + 0 * px], -1).astype(np.float32)
+    depth = np.full((size, size), 1.0, np.float32)  # a plane z = 0 seen from z = 1
+    covered = np.ones((size, size), bool)
+    g = (np.arange(16) + 0.5) / 16 * 0.4 - 0.2
+    xx, yy = np.meshgrid(g, -g)
+    position = np.stack([xx, yy, 0 * xx], -1)
+    normal = np.broadcast_to([0.0, 0.0, 1.0], position.shape).copy()
+    face = np.ones((16, 16), bool)
+    raster = _Raster(position, normal, face)
+    radiance, observed = unwrap(_Render(image, depth, covered), cam, raster, 0.4, 0.004)
+    pix = cam.project(position.reshape(-1, 3)).reshape(16, 16, 2)
+    assert observed.all()
+    assert np.allclose(radiance[..., 0], pix[..., 0] / size, atol=1e-5)
+    assert np.allclose(radiance[..., 1], pix[..., 1] / size, atol=1e-5)
+    # Something in front (the photo's depth 5 cm nearer) hides the texels; so does facing away.
+    occluded = unwrap(_Render(image, depth - 0.05, covered), cam, raster, 0.4, 0.004)[1]
+    assert not occluded.any()
+    raster.normal = np.broadcast_to([0.0, 0.99, np.sqrt(1 - 0.99**2)], position.shape).copy()
+    assert not unwrap(_Render(image, depth, covered), cam, raster, 0.4, 0.004)[1].any()
+
+
+def test_mirror_fill_recovers_a_symmetric_texture() -> None:
+    rng = np.random.default_rng(1)
+    half = rng.random((8, 4, 3)).astype(np.float32)
+    image = np.concatenate([half, half[:, ::-1]], 1)
+    known = np.zeros((8, 8), bool)
+    known[:, :4] = True
+    face = np.ones((8, 8), bool)
+    batch = M.Batch((image * known[..., None])[None], known[None], face[None])
+    context = M.Context(np.zeros((8, 8, 10), np.float32), face)
+    out = M.run_method("mirror", batch, context).maps[0][..., :3]
+    assert np.allclose(out, image, atol=1e-6)
+
+
+def test_mean_texture_is_scaled_to_the_observed_colour() -> None:
+    mean = np.zeros((8, 8, 10), np.float32)
+    mean[..., :3] = 0.4
+    known = np.zeros((8, 8), bool)
+    known[:, :3] = True
+    partial = np.where(known[..., None], np.full((8, 8, 3), 0.2), 0.0).astype(np.float32)
+    face = np.ones((8, 8), bool)
+    batch = M.Batch(partial[None], known[None], face[None])
+    out = M.run_method("mean", batch, M.Context(mean, face)).maps[0]
+    assert np.allclose(out[..., :3], 0.2) and np.allclose(out[..., 3:], 0.0)
+
+
+def test_delighting_recovers_a_lambertian_albedo_under_sh_light() -> None:
+    from uvmaps.conventions import linear_to_srgb
+
+    res = 16
+    v, u = np.mgrid[0:res, 0:res] / res
+    theta, phi = 0.3 + 1.2 * v, -1.2 + 2.4 * u
+    normals = np.stack([np.sin(theta) * np.sin(phi), np.cos(theta),
+                        np.sin(theta) * np.cos(phi)], -1)  # fmt: skip
+    coef = np.array([[0.9, 0.8, 0.7], [0.2, 0.1, 0.1], [0.3, 0.3, 0.2], [0.1, 0.0, -0.1],
+                     [0.0, 0.0, 0.0], [0.05, 0.0, 0.0], [-0.1, -0.1, 0.0], [0.0, 0.05, 0.0],
+                     [0.02, 0.0, 0.0]])  # fmt: skip
+    shading = M._sh_basis(normals) @ coef
+    albedo = np.array([0.5, 0.35, 0.3])
+    partial = linear_to_srgb(albedo * shading)
+    known = np.zeros((res, res), bool)
+    known[:, : res // 2 + 2] = True
+    face = np.ones((res, res), bool)
+    mean_albedo = np.broadcast_to(linear_to_srgb(albedo), (res, res, 3)).astype(np.float32)
+    out = M.delight(partial * known[..., None], known, normals, face, mean_albedo, face)
+    assert np.allclose(out[known], linear_to_srgb(albedo), atol=2e-3)
+
+
+def test_area_downsample_is_a_box_mean() -> None:
+    x = np.arange(16.0).reshape(4, 4)
+    assert np.array_equal(area_downsample(x, 2), [[2.5, 4.5], [10.5, 12.5]])
+
+
+@pytest.fixture(scope="module")
+def tiny_dataset(tmp_path_factory) -> Path:
+    """8 subjects x 1 map at the model's 64 px, half for training, 2 test subjects."""
+    out = tmp_path_factory.mktemp("eval") / "ds"
+    subprocess.run(
+        [sys.executable, "-m", "datagen.render_uv", "--envmaps", str(ROOT / "envmaps"),
+         "--out", str(out), "--num-subjects", "8", "--per-subject", "1", "--res", "64",
+         "--spp", "2", "--max-depth", "2", "--split", "0.5", "0.25", "0.25"],
+        check=True, capture_output=True, cwd=ROOT,
+    )  # fmt: skip
+    return out
+
+
+def _run(module: str, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", module, *args, "--no-progress"],
+                          capture_output=True, text=True, cwd=ROOT)  # fmt: skip
+
+
+def test_table_commands_quick_end_to_end(tiny_dataset: Path, tmp_path: Path) -> None:
+    cache = tmp_path / "cache"
+    common = ["--data", str(tiny_dataset), "--cache", str(cache), "--quick"]
+    mp = _run("evaluation.multipie_table", *common, "--out", str(tmp_path / "mp"))
+    assert mp.returncode == 0, mp.stderr
+    for name in ("metrics.csv", "table.md", "table.csv", "table.tex", "psnr_by_yaw.png"):
+        assert (tmp_path / "mp" / name).is_file(), name
+    rows = list(csv.DictReader(open(tmp_path / "mp" / "metrics.csv")))
+    methods = {r["method"] for r in rows}
+    assert methods == set(M.CLASSICAL + M.SAMPLERS)
+    assert len(rows) == 2 * 3 * len(methods)  # samples x yaws x methods
+    for r in rows:  # observed texels are pasted back: they score the unwrap's ceiling
+        assert 0.0 < float(r["observed_share"]) < 1.0
+        assert float(r["psnr"]) > 5.0
+    md = (tmp_path / "mp" / "table.md").read_text()
+    assert "Published figures on other data" in md and "| ±60° |" in md
+    # The reflectance command reuses the cached inputs and sampler completions.
+    stamp = {p: p.stat().st_mtime_ns for p in cache.rglob("*.npz")}
+    rf = _run("evaluation.reflectance_psnr", *common, "--out", str(tmp_path / "rf"))
+    assert rf.returncode == 0, rf.stderr
+    assert all(p.stat().st_mtime_ns == t for p, t in stamp.items())
+    text = (tmp_path / "rf" / "table.md").read_text()
+    assert "train mean maps" in text and "delighting + flat normal" in text
+    assert "Run time per completion" in text
+    # --from-metrics rebuilds the same tables from metrics.csv alone.
+    (tmp_path / "mp" / "table.md").unlink()
+    again = _run("evaluation.multipie_table", "--from-metrics", "--out", str(tmp_path / "mp"))
+    assert again.returncode == 0, again.stderr
+    assert (tmp_path / "mp" / "table.md").read_text() == md
+
+
+def test_table_command_errors_are_one_line(tmp_path: Path) -> None:
+    result = _run("evaluation.multipie_table", "--data", str(tmp_path / "none"), "--out",
+                  str(tmp_path / "o"))  # fmt: skip
+    assert result.returncode == 2
+    assert "manifest.json" in result.stderr and "Traceback" not in result.stderr
+    assert not (tmp_path / "o").exists()
