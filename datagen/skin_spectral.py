@@ -390,8 +390,8 @@ class SkinLUT:
     """rgb (N, N, 3) linear sRGB on a grid that is uniform in sqrt(fraction) on both axes.
 
     Grid node i of an axis with maximum x_max sits at x_max (i / (N - 1))^2: denser at low
-    fractions, where the colour changes fastest (bilinear error about 3e-4 at N = 64 against
-    about 2e-3 on a uniform grid).
+    fractions, where the colour changes fastest (the bilinear error on this grid and on a
+    uniform one, measured: ``datagen/REFLECTANCE.md``, "The LUT").
     """
 
     rgb: np.ndarray

@@ -13,9 +13,8 @@ sqrt(a_t) F, a_t = alpha_bar_t. For unit-variance latents sqrt(1 - a_t) z_t is t
 guess of eps, and F then learns v = sqrt(a_t) eps - sqrt(1 - a_t) z_0 (Salimans & Ho 2022,
 "Progressive Distillation", Sec. 4 and App. D; the c_skip / c_out preconditioning of Karras et
 al. 2022, "EDM", Sec. 5). The training loss stays DDPM's eps MSE; near t = T, where eps is
-almost z_t itself, the network no longer has to reproduce its input to three digits (the
-compact UNet trained as plain "eps" had 17-100x the eps error of that linear guess at t >= 900
-after 2000 steps, and its samples drifted to 2-4x the latents' std).
+almost z_t itself, the network no longer has to reproduce its input to three digits (plain
+"eps" against "eps_skip", measured: README, "Training the latent diffusion model").
 
 Each autoencoder's latent is its posterior mean times its own scale factor, 1 / std of that
 autoencoder's posterior means over the training split (LDM's ``scale_by_std``, taken over the

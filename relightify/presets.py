@@ -127,9 +127,9 @@ PRESETS: dict[str, Preset] = {
         unet=UNetSpec((64, 128, 128), 1, (False, True, True), attention_head_dim=32),
         schedule=ScheduleSpec(),
         train=TrainDefaults(
-            # Measured on the default dataset (checkpoints/compact_default/autoencoder_val.csv):
-            # the texture autoencoder still gains at 3,000 steps (27.6 dB at 1,500, 31.6 at
-            # 3,000); the specular and normal ones peak near 1,500-1,750 and lose about 1 dB.
+            # 3,000 steps: the texture autoencoder still gains there (measured on the default
+            # dataset: README, "Training the latent diffusion model";
+            # checkpoints/compact_default/autoencoder_val.csv).
             ae_steps=3000,
             ae_batch_size=8,
             ae_lr=1e-3,

@@ -13,18 +13,18 @@ units (LDM sums both per image: kl_weight 1e-6 for kl-f8; here 1e-4, see below).
 = mu + sigma * eps with eps drawn per step from (seed, step). The texture alone is colour-augmented
 (random per-channel gains, ``texture_gain_aug``): the val and test splits are lit by environment
 maps no training sample uses, and without it the compact texture autoencoder returned the training
-split's mean colour for every input (val PSNR 16.9 dB after 500 steps, 24 dB once each face's mean
-colour was corrected). The optional discriminator is a PatchGAN per map with the hinge loss (LDM
-``hinge_d_loss``) and a fixed weight instead of LDM's adaptive one. At each checkpoint the EMA
+split's mean colour for every input (measured: README, "Training the latent diffusion model").
+The optional discriminator is a PatchGAN per map with the hinge loss (LDM ``hinge_d_loss``) and a
+fixed weight instead of LDM's adaptive one. At each checkpoint the EMA
 weights are validated on the val split (PSNR and SSIM per map over the face region, in [0, 1]) and
 their latent statistics measured on the whole training split: mean and std of the posterior means,
 and the scale factor 1 / std stored with them.
 
-KL weight: LDM's 1e-6 and 1e-4 gave the same texture autoencoder after 400 compact steps (val
-PSNR 16.5 / 16.6 dB, posterior-mean std 2.45 / 2.48, mean sigma 0.079 / 0.079): at these
-weights the KL term is far below the reconstruction terms either way. 1e-4 is the default, the
-larger of two equally good values, as a bound on the latent scale; the latent std of every
-autoencoder is logged at each checkpoint (``val.csv``) and divided out by its scale factor.
+KL weight: LDM's 1e-6 and 1e-4 gave the same texture autoencoder on the compact preset
+(measured: README, "Training the latent diffusion model"): at these weights the KL term is far
+below the reconstruction terms either way. 1e-4 is the default, the larger of two equally good
+values, as a bound on the latent scale; the latent std of every autoencoder is logged at each
+checkpoint (``val.csv``) and divided out by its scale factor.
 """
 
 from __future__ import annotations
