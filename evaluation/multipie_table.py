@@ -34,7 +34,6 @@ PUBLISHED = {
     "OSTeC": ([23.95, 22.54, 21.04, 20.44], [0.928, 0.902, 0.898, 0.746]),
     "Relightify": ([26.00, 24.73, 24.65, 20.58], [0.928, 0.916, 0.917, 0.874]),
 }
-ABS_YAWS = (0, 30, 60, 90)
 
 
 def _by_yaw(rows, method, column, yaws) -> list[float]:
@@ -43,7 +42,7 @@ def _by_yaw(rows, method, column, yaws) -> list[float]:
 
 def make_tables(rows: list[dict]) -> list[Table]:
     methods = list(dict.fromkeys(r["method"] for r in rows))
-    yaws = [a for a in ABS_YAWS if any(abs(r["yaw"]) == a for r in rows)]
+    yaws = sorted({abs(r["yaw"]) for r in rows})
     heads = [f"±{a}°" if a else "0°" for a in yaws]
     samples = len({r["sample"] for r in rows})
     tables = []

@@ -90,6 +90,8 @@ class ProtocolInputs:
     face_mask: np.ndarray
     geometry_normals: np.ndarray
     photos: dict[int, np.ndarray]
+    has_reflectance: bool = True
+    """False where the reflectance truth is unknown (a UVDB folder): not scored."""
 
     def save(self, path: Path) -> None:
         from uvmaps.image_io import atomic_path

@@ -70,6 +70,11 @@ class EvalConfig:
     """torch CPU threads."""
     quick: bool = False
     """2 samples, 3 yaws, small photos, few sampler steps: a smoke run (figures mean nothing)."""
+    uvdb: Path | None = None
+    """A UVDB-style folder of partial textures and ground truths (``evaluation/uvdb.py``)
+    instead of the synthetic protocol; ``--data`` still gives the train split's mean maps."""
+    uvdb_paper_split: bool = False
+    """With --uvdb: only the last 137 identities (the paper's UVDB-MP test split)."""
     from_metrics: bool = False
     """Rebuild the tables and figures from ``OUT/metrics.csv`` without computing anything."""
     progress: bool = True
@@ -136,7 +141,9 @@ class Evaluation:
         torch.set_num_threads(max(1, cfg.threads))
         self.cfg = cfg
         self.manifest = read_manifest(cfg.data)
-        self.records = choose_samples(self.manifest, cfg.split, cfg.num_samples())
+        self.uvdb: list[ProtocolInputs] | None = None
+        if cfg.uvdb is None:
+            self.records = choose_samples(self.manifest, cfg.split, cfg.num_samples())
         checkpoint = Path(cfg.checkpoint or DEFAULT_CHECKPOINT)
         needs_model = any(m in M.SAMPLERS for m in cfg.methods)
         self.model = LatentModel.from_checkpoint(checkpoint) if needs_model else None
@@ -154,6 +161,12 @@ class Evaluation:
         layout = FaceModel.default().face_mask_texture(res)
         self.context = M.Context(mean_maps, layout, self.model, cfg.quick, cfg.repaint_levels)
         root = cfg.cache / f"protocol-{self.protocol.key()}"
+        if cfg.uvdb is not None:
+            from evaluation.uvdb import load_uvdb
+
+            self.uvdb = load_uvdb(cfg.uvdb, res, layout, cfg.uvdb_paper_split)
+            self.records = [{"id": inputs.sample_id} for inputs in self.uvdb]
+            root = cfg.cache / f"uvdb-{_key([str(cfg.uvdb.resolve()), res])}"
         self.input_dir = root / "inputs"
         ckpt = _checkpoint_digest(checkpoint) if self.model is not None else None
         self.method_dirs = {
@@ -162,6 +175,8 @@ class Evaluation:
         }
 
     def inputs(self, record: dict, index: int) -> ProtocolInputs:
+        if self.uvdb is not None:
+            return self.uvdb[index]
         path = self.input_dir / f"{record['id']}.npz"
         if path.is_file():
             return ProtocolInputs.load(path)
@@ -202,6 +217,9 @@ def _score(inputs: ProtocolInputs, yaw: int, method: str, maps: np.ndarray, call
     texture, truth_t, fused = maps[..., t], inputs.truth[..., t], inputs.fused_texture
     figures = {}
     for name in ("diffuse_albedo", "specular_albedo", "normals"):
+        if not inputs.has_reflectance:
+            figures[f"psnr_{name}"] = figures[f"ssim_{name}"] = float("nan")
+            continue
         c = slice(*MAP_CHANNELS[name])
         figures[f"psnr_{name}"] = psnr_region(maps[..., c], inputs.truth[..., c], face)
         figures[f"ssim_{name}"] = ssim_region(maps[..., c], inputs.truth[..., c], face)

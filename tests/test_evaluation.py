@@ -191,3 +191,53 @@ def test_table_command_errors_are_one_line(tmp_path: Path) -> None:
     assert result.returncode == 2
     assert "manifest.json" in result.stderr and "Traceback" not in result.stderr
     assert not (tmp_path / "o").exists()
+
+
+def _write_uvdb(root: Path, names: list[str], res: int = 64) -> None:
+    from uvmaps.image_io import write_png
+
+    rng = np.random.default_rng(2)
+    v, u = np.mgrid[0:res, 0:res] / res
+    for name in names:
+        colour = rng.uniform(0.3, 0.7, 3)
+        texture = np.clip(colour + 0.1 * np.sin(6 * u)[..., None] * (v[..., None] + 0.5), 0, 1)
+        write_png(root / name / "texture.png", texture)
+        for yaw, side in ((0, None), (-30, 0.6)):
+            known = np.ones((res, res), bool) if side is None else u < side
+            if side is None:
+                known[:, : res // 4] = False
+            write_png(root / name / f"yaw_{yaw}.png", texture * known[..., None])
+            write_png(root / name / f"yaw_{yaw}_known_mask.png", known.astype(np.float32))
+
+
+def test_uvdb_folder_and_paper_split(tmp_path: Path, monkeypatch) -> None:
+    from evaluation import uvdb
+
+    _write_uvdb(tmp_path / "uvdb", ["id_a", "id_b", "id_c"])
+    layout = np.ones((64, 64), bool)
+    inputs = uvdb.load_uvdb(tmp_path / "uvdb", 64, layout)
+    assert [i.sample_id for i in inputs] == ["id_a", "id_b", "id_c"]
+    assert sorted(inputs[0].partial) == [-30, 0] and not inputs[0].has_reflectance
+    k = inputs[0].known[0]
+    assert np.allclose(inputs[0].partial[0][k], inputs[0].fused_texture[k], atol=1 / 255)
+    monkeypatch.setattr(uvdb, "PAPER_TEST_IDENTITIES", 2)
+    assert [i.sample_id for i in uvdb.load_uvdb(tmp_path / "uvdb", 64, layout, True)] == [
+        "id_b", "id_c"
+    ]  # fmt: skip
+    (tmp_path / "uvdb" / "id_c" / "yaw_0_known_mask.png").unlink()
+    with pytest.raises(ValueError, match=r"yaw_0_known_mask\.png"):
+        uvdb.load_uvdb(tmp_path / "uvdb", 64, layout)
+
+
+def test_multipie_table_on_a_uvdb_folder(tiny_dataset: Path, tmp_path: Path) -> None:
+    _write_uvdb(tmp_path / "uvdb", ["id_a", "id_b"])
+    result = _run("evaluation.multipie_table", "--data", str(tiny_dataset), "--uvdb",
+                  str(tmp_path / "uvdb"), "--methods", "mean", "mirror", "biharmonic",
+                  "--cache", str(tmp_path / "cache"), "--out", str(tmp_path / "mp"))  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    rows = list(csv.DictReader(open(tmp_path / "mp" / "metrics.csv")))
+    assert len(rows) == 2 * 2 * 3 and {r["yaw"] for r in rows} == {"0", "-30"}
+    assert all(r["psnr_diffuse_albedo"] == "nan" for r in rows)
+    # Observed texels are exact copies of the truth here: the ceiling is the PNG's 8 bits.
+    assert all(float(r["psnr_observed"]) > 45 for r in rows)
+    assert "| ±30° |" in (tmp_path / "mp" / "table.md").read_text()
