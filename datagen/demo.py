@@ -9,19 +9,18 @@ checked before anything is written, and every file is written atomically.
 from __future__ import annotations
 
 import json
-import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
-import tyro
 
 from datagen.default_faces import FaceGenerator, skin_maps
 from datagen.uv_bake import BakeSettings, render_uv
 from datagen.uv_raster import rasterize_uv
 from envmaps.io import EnvmapError, list_envmaps, read_envmap
 from envmaps.latlong import normalise_exposure
+from uvmaps.cli import cli_main
 from uvmaps.conventions import camera_encode, linear_to_srgb
 from uvmaps.figures import image_grid
 from uvmaps.image_io import atomic_path, write_exr, write_png
@@ -86,18 +85,15 @@ def run(cfg: DemoConfig) -> dict:
     return summary
 
 
-def main(argv: list[str] | None = None) -> int:
-    cfg = tyro.cli(DemoConfig, args=argv)
-    try:
-        summary = run(cfg)
-    except (EnvmapError, ValueError) as err:
-        print(f"datagen.demo: error: {err}", file=sys.stderr)
-        return 2
-    print(
-        f"datagen.demo: baked {summary['face_texels']} texels at {cfg.spp} spp in "
+def _report(cfg: DemoConfig, summary: dict) -> str:
+    return (
+        f"baked {summary['face_texels']} texels at {cfg.spp} spp in "
         f"{summary['bake_seconds']} s under {summary['envmap']}; wrote {cfg.out}/"
     )
-    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return cli_main("datagen.demo", DemoConfig, run, _report, (EnvmapError, ValueError), argv)
 
 
 if __name__ == "__main__":

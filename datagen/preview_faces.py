@@ -8,12 +8,10 @@ skin-tone class. Writes ``DIR/faces.png`` and ``DIR/faces.json`` (the subjects' 
 from __future__ import annotations
 
 import json
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import tyro
 from tqdm import tqdm
 
 from datagen.camera import Camera, render_camera
@@ -23,6 +21,7 @@ from datagen.uv_bake import BakeSettings, UVBaker
 from datagen.uv_raster import rasterize_uv
 from envmaps.io import EnvmapError, read_envmap
 from envmaps.latlong import normalise_exposure
+from uvmaps.cli import cli_main
 from uvmaps.conventions import camera_encode, linear_to_srgb
 from uvmaps.figures import image_grid
 from uvmaps.image_io import atomic_path
@@ -89,14 +88,11 @@ def run(cfg: PreviewFacesConfig) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    cfg = tyro.cli(PreviewFacesConfig, args=argv, description=__doc__.splitlines()[0])
-    try:
-        path = run(cfg)
-    except (EnvmapError, ValueError) as err:
-        print(f"datagen.preview_faces: error: {err}", file=sys.stderr)
-        return 2
-    print(f"datagen.preview_faces: {cfg.n} faces -> {path}")
-    return 0
+    return cli_main(
+        "datagen.preview_faces", PreviewFacesConfig, run,
+        lambda cfg, path: f"{cfg.n} faces -> {path}", (EnvmapError, ValueError), argv,
+        __doc__.splitlines()[0],
+    )  # fmt: skip
 
 
 if __name__ == "__main__":

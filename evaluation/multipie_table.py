@@ -14,16 +14,10 @@ the metrics alone (``--from-metrics`` rebuilds them without computing), and ``co
 
 from __future__ import annotations
 
-import dataclasses
-import json
-import sys
 from pathlib import Path
 
-import tyro
-
-from evaluation.runner import EvalConfig, evaluate, read_metrics, write_metrics
+from evaluation.runner import EvalConfig, command_main, metrics_rows
 from evaluation.tables import Table, mean_of, plot_by_yaw, write_tables
-from uvmaps.image_io import atomic_path
 
 __all__ = ["PUBLISHED", "main", "make_tables"]
 
@@ -87,30 +81,12 @@ def write_outputs(out: Path, rows: list[dict]) -> None:
 
 def run(cfg: EvalConfig) -> Path:
     out = cfg.out or Path("results/multipie_table")
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out} is a file, not a folder")
-    if not cfg.from_metrics:
-        rows = evaluate(cfg)
-        out.mkdir(parents=True, exist_ok=True)
-        write_metrics(rows, out / "metrics.csv")
-        record = {k: str(v) if isinstance(v, Path) else v
-                  for k, v in dataclasses.asdict(cfg).items()}  # fmt: skip
-        with atomic_path(out / "config.json") as tmp:
-            tmp.write_text(json.dumps(record, indent=1, default=list))
-    write_outputs(out, read_metrics(out / "metrics.csv"))
+    write_outputs(out, metrics_rows(cfg, out))
     return out
 
 
 def main(argv: list[str] | None = None) -> int:
-    cfg = tyro.cli(EvalConfig, args=argv, description=__doc__.splitlines()[0])
-    try:
-        out = run(cfg)
-    except (ValueError, OSError) as err:
-        print(f"evaluation.multipie_table: error: {err}", file=sys.stderr)
-        return 2
-    print((out / "table.md").read_text())
-    print(f"evaluation.multipie_table: wrote {out}/")
-    return 0
+    return command_main("evaluation.multipie_table", EvalConfig, run, __doc__, argv)
 
 
 if __name__ == "__main__":

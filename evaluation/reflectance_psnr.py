@@ -15,20 +15,15 @@ Shares its inputs and completions with ``evaluation.multipie_table`` (the cache)
 
 from __future__ import annotations
 
-import dataclasses
-import json
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import tyro
 
 from evaluation import methods as M
-from evaluation.runner import EvalConfig, evaluate, read_metrics, write_metrics
+from evaluation.runner import EvalConfig, command_main, metrics_rows
 from evaluation.tables import Table, mean_of, write_tables
 from uvmaps.conventions import MAP_CHANNELS
-from uvmaps.image_io import atomic_path
 
 __all__ = ["ReflectanceConfig", "main", "make_tables"]
 
@@ -95,33 +90,15 @@ def make_tables(rows: list[dict], yaw: int) -> list[Table]:
 
 def run(cfg: ReflectanceConfig) -> Path:
     out = cfg.out or Path("results/reflectance_psnr")
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out} is a file, not a folder")
     yaws = cfg.protocol().yaws
     if cfg.yaw not in yaws:
         raise ValueError(f"--yaw {cfg.yaw} is not a protocol view; choose one of {list(yaws)}")
-    if not cfg.from_metrics:
-        rows = evaluate(cfg, extra_methods=BASELINES)
-        out.mkdir(parents=True, exist_ok=True)
-        write_metrics(rows, out / "metrics.csv")
-        record = {k: str(v) if isinstance(v, Path) else v
-                  for k, v in dataclasses.asdict(cfg).items()}  # fmt: skip
-        with atomic_path(out / "config.json") as tmp:
-            tmp.write_text(json.dumps(record, indent=1, default=list))
-    write_tables(out, make_tables(read_metrics(out / "metrics.csv"), cfg.yaw))
+    write_tables(out, make_tables(metrics_rows(cfg, out, BASELINES), cfg.yaw))
     return out
 
 
 def main(argv: list[str] | None = None) -> int:
-    cfg = tyro.cli(ReflectanceConfig, args=argv, description=__doc__.splitlines()[0])
-    try:
-        out = run(cfg)
-    except (ValueError, OSError) as err:
-        print(f"evaluation.reflectance_psnr: error: {err}", file=sys.stderr)
-        return 2
-    print((out / "table.md").read_text())
-    print(f"evaluation.reflectance_psnr: wrote {out}/")
-    return 0
+    return command_main("evaluation.reflectance_psnr", ReflectanceConfig, run, __doc__, argv)
 
 
 if __name__ == "__main__":

@@ -33,7 +33,15 @@ from evaluation.protocol import (
 from uvmaps.conventions import MAP_CHANNELS
 from uvmaps.image_io import atomic_path
 
-__all__ = ["EvalConfig", "envmap_family", "evaluate", "read_metrics", "write_metrics"]
+__all__ = [
+    "EvalConfig",
+    "command_main",
+    "envmap_family",
+    "evaluate",
+    "metrics_rows",
+    "read_metrics",
+    "write_metrics",
+]
 
 FAMILIES = (("sunsky", "sun and sky"), ("overcast", "overcast"), ("studio", "studio"),
             ("interior", "interior"))  # fmt: skip
@@ -294,3 +302,34 @@ def read_metrics(path: Path) -> list[dict]:
             r[k] = float(v)
         r["yaw"] = int(r["yaw"])
     return rows
+
+
+# ----------------------------------------------------------------------------- the commands
+
+
+def metrics_rows(cfg: EvalConfig, out: Path, extra_methods=None) -> list[dict]:
+    """The rows of ``out/metrics.csv``: computed first (and written with ``config.json``)
+    unless ``--from-metrics``."""
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is a file, not a folder")
+    if not cfg.from_metrics:
+        rows = evaluate(cfg, extra_methods)
+        out.mkdir(parents=True, exist_ok=True)
+        write_metrics(rows, out / "metrics.csv")
+        record = {k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()}
+        with atomic_path(out / "config.json") as tmp:
+            tmp.write_text(json.dumps(record, indent=1, default=list))
+    return read_metrics(out / "metrics.csv")
+
+
+def command_main(name: str, config_type: type, run, doc: str, argv: list[str] | None) -> int:
+    """A table command's ``main``: parse, run, print the tables; one-line errors, exit 2."""
+    from uvmaps.cli import cli_main
+
+    def run_and_show(cfg) -> Path:
+        out = run(cfg)
+        print((out / "table.md").read_text())
+        return out
+
+    return cli_main(name, config_type, run_and_show, lambda _cfg, out: f"wrote {out}/",
+                    (ValueError, OSError), argv, doc.splitlines()[0])  # fmt: skip

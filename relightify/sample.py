@@ -22,17 +22,16 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 import torch
-import tyro
 
 from relightify.complete import complete, default_params, sample_prior
 from relightify.inpaint import INPAINTING, UNCONDITIONAL, algorithm
+from uvmaps.cli import cli_main
 from uvmaps.conventions import from_network
 from uvmaps.figures import image_grid
 from uvmaps.image_io import ImageFileError, atomic_path, read_png, write_png
@@ -240,18 +239,16 @@ def run(cfg: SampleConfig, model=None) -> dict:
     return record
 
 
-def main(argv: list[str] | None = None) -> int:
-    cfg = tyro.cli(SampleConfig, args=argv)
-    try:
-        record = run(cfg)
-    except (ValueError, ImageFileError) as err:
-        print(f"relightify.sample: error: {err}", file=sys.stderr)
-        return 2
-    print(
-        f"relightify.sample: {record['algorithm']} with {record['model_calls']} model calls in"
+def _report(cfg: SampleConfig, record: dict) -> str:
+    return (
+        f"{record['algorithm']} with {record['model_calls']} model calls in"
         f" {record['seconds']} s; wrote {cfg.out}/"
     )
-    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    errors = (ValueError, ImageFileError)
+    return cli_main("relightify.sample", SampleConfig, run, _report, errors, argv)
 
 
 if __name__ == "__main__":
