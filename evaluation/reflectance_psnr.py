@@ -7,7 +7,9 @@ completed from the partial texture of the yaw-0 view (``--yaw`` for another), pe
 baselines on the same inputs: the train split's mean maps; a classical delighting of the partial
 texture (``evaluation.methods.delight``) with the mean specular albedo; and the geometry's flat
 normal (0, 0, 1). Also the run time per completion of each sampler on this machine (Table 3).
-Shares its inputs and completions with ``evaluation.multipie_table`` (the cache).
+Shares its inputs and completions with ``evaluation.multipie_table`` (the cache). Writes
+``OUT/metrics.csv``, ``table.md``, ``table.csv``, ``table.tex``, ``config.json`` and
+``psnr_by_yaw.png`` (each map's PSNR against the view's yaw).
 
     python -m evaluation.reflectance_psnr
     python -m evaluation.reflectance_psnr --quick --out /tmp/refl
@@ -22,7 +24,7 @@ import numpy as np
 
 from evaluation import methods as M
 from evaluation.runner import EvalConfig, command_main, metrics_rows
-from evaluation.tables import Table, mean_of, write_tables
+from evaluation.tables import Table, mean_of, plot_by_yaw, write_tables
 from uvmaps.conventions import MAP_CHANNELS
 
 __all__ = ["ReflectanceConfig", "main", "make_tables"]
@@ -93,7 +95,12 @@ def run(cfg: ReflectanceConfig) -> Path:
     yaws = cfg.protocol().yaws
     if cfg.yaw not in yaws:
         raise ValueError(f"--yaw {cfg.yaw} is not a protocol view; choose one of {list(yaws)}")
-    write_tables(out, make_tables(metrics_rows(cfg, out, BASELINES), cfg.yaw))
+    rows = metrics_rows(cfg, out, BASELINES)
+    write_tables(out, make_tables(rows, cfg.yaw))
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    panels = [("psnr_diffuse_albedo", "diffuse albedo"),
+              ("psnr_specular_albedo", "specular albedo"), ("psnr_normals", "normals")]  # fmt: skip
+    plot_by_yaw(out / "psnr_by_yaw.png", rows, methods, sorted({r["yaw"] for r in rows}), panels)
     return out
 
 

@@ -11,8 +11,8 @@
 (``datagen.preview_faces``), a completion with the committed checkpoint (``relightify.sample``,
 MCG+DDIM, 20 steps, on a partial texture of the dataset) and two prior samples. It writes
 ``hashes.json``: the sha256 of every file written, with the fields that name the code version,
-a path or a time removed from JSON files first. ``compare`` lists the files whose bytes differ,
-separately for data (maps, arrays, JSON) and for figures (PNG contact sheets drawn by
+a path (the trees' own folders differ) or a time removed from JSON files first. ``compare``
+lists the files whose bytes differ, separately for data (maps, arrays, JSON) and for figures (PNG contact sheets drawn by
 matplotlib, which a change of layout alters on purpose). Exit 1 when any data file differs.
 """
 
@@ -27,8 +27,8 @@ import sys
 from pathlib import Path
 
 # JSON fields that legitimately differ between two runs of the same code on other folders/times.
-VOLATILE = {"code_version", "seconds", "out", "checkpoint", "dataset", "partial", "known_mask",
-            "seconds_per_step"}  # fmt: skip
+VOLATILE = {"code_version", "seconds", "bake_seconds", "out", "checkpoint", "dataset",
+            "partial", "known_mask", "envmap", "envmaps"}  # fmt: skip
 FIGURES = {"preview.png", "contact_sheet.png", "faces.png"}
 
 
@@ -93,18 +93,21 @@ def run(tree: Path, out: Path) -> None:
     ):  # fmt: skip
         print("compare_outputs: relightify.sample", " ".join(args), flush=True)
         subprocess.run([py, "-m", "relightify.sample", *args], cwd=out, env=env, check=True)
-    hashes = {
-        str(p.relative_to(out)): _digest(p)
-        for p in sorted(out.rglob("*"))
-        if p.is_file() and p.name != "hashes.json"
-    }
+    hashes = _hashes(out)
     (out / "hashes.json").write_text(json.dumps(hashes, indent=1))
     print(f"compare_outputs: {len(hashes)} files hashed into {out / 'hashes.json'}")
 
 
+def _hashes(out: Path) -> dict[str, str]:
+    return {
+        str(p.relative_to(out)): _digest(p)
+        for p in sorted(out.rglob("*"))
+        if p.is_file() and p.name != "hashes.json"
+    }
+
+
 def compare(a: Path, b: Path) -> int:
-    ha = json.loads((a / "hashes.json").read_text())
-    hb = json.loads((b / "hashes.json").read_text())
+    ha, hb = _hashes(a), _hashes(b)  # hashed again: VOLATILE may have grown since the runs
     only = sorted(set(ha) ^ set(hb))
     differ = sorted(k for k in set(ha) & set(hb) if ha[k] != hb[k])
     figures = [k for k in differ if Path(k).name in FIGURES]

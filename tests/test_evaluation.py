@@ -178,6 +178,7 @@ def test_table_commands_quick_end_to_end(tiny_dataset: Path, tmp_path: Path) -> 
     text = (tmp_path / "rf" / "table.md").read_text()
     assert "train mean maps" in text and "delighting + flat normal" in text
     assert "Run time per completion" in text
+    assert (tmp_path / "rf" / "psnr_by_yaw.png").is_file()
     # --from-metrics rebuilds the same tables from metrics.csv alone.
     (tmp_path / "mp" / "table.md").unlink()
     again = _run("evaluation.multipie_table", "--from-metrics", "--out", str(tmp_path / "mp"))
