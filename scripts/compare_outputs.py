@@ -13,7 +13,8 @@ MCG+DDIM, 20 steps, on a partial texture of the dataset) and two prior samples. 
 ``hashes.json``: the sha256 of every file written, with the fields that name the code version,
 a path (the trees' own folders differ) or a time removed from JSON files first. ``compare``
 lists the files whose bytes differ, separately for data (maps, arrays, JSON) and for figures
-(PNG contact sheets drawn by matplotlib, which a change of layout alters on purpose). Exit 1 when any data file differs.
+(PNG contact sheets drawn by matplotlib, which a change of layout alters on purpose). Exit 1
+when any data file differs.
 """
 
 from __future__ import annotations
