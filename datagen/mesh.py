@@ -110,11 +110,105 @@ class MeshData:
         )
 
 
+def _obj_index(token: str, count: int, path: Path, lineno: int, what: str) -> int:
+    """A 1-based (or negative, relative) OBJ index as a 0-based one, checked against count."""
+    try:
+        i = int(token)
+    except ValueError:
+        raise MeshError(f"{path}:{lineno}: bad {what} index {token!r}") from None
+    j = i - 1 if i > 0 else count + i
+    if i == 0 or not 0 <= j < count:
+        raise MeshError(f"{path}:{lineno}: {what} index {i} out of range (have {count})")
+    return j
+
+
+def _read_obj(path: Path) -> MeshData:
+    """An OBJ's v/vt/f (polygons fanned into triangles), one vertex per (v, vt) pair.
+
+    Written here rather than through trimesh, whose OBJ loader drops the UVs of a file with
+    vertices that no face uses. Unused vertices are dropped. When every position has one UV
+    (the usual ``f a/a/a`` export), vertices keep the file's order; otherwise a vertex is made
+    per distinct (position, UV) pair, in order of first use.
+    """
+    try:
+        text = path.read_text(encoding="utf-8", errors="replace")
+    except OSError as err:
+        raise MeshError(f"{path}: cannot read mesh ({err.strerror or err})") from err
+    positions: list[list[float]] = []
+    uvs: list[list[float]] = []
+    corners: list[tuple[int, int]] = []  # (position, uv or -1) per triangle corner
+    for lineno, line in enumerate(text.splitlines(), 1):
+        parts = line.split("#", 1)[0].split()
+        if not parts:
+            continue
+        key = parts[0]
+        try:
+            if key == "v":
+                positions.append([float(x) for x in parts[1:4]])
+                if len(positions[-1]) != 3:
+                    raise ValueError
+            elif key == "vt":
+                uvs.append([float(x) for x in parts[1:3]])
+                if len(uvs[-1]) != 2:
+                    raise ValueError
+        except ValueError:
+            raise MeshError(f"{path}:{lineno}: bad {key} line {line.strip()!r}") from None
+        if key != "f":
+            continue
+        if len(parts) < 4:
+            raise MeshError(f"{path}:{lineno}: a face needs at least 3 vertices")
+        poly = []
+        for token in parts[1:]:
+            fields = token.split("/")
+            v = _obj_index(fields[0], len(positions), path, lineno, "vertex")
+            t = -1
+            if len(fields) > 1 and fields[1]:
+                t = _obj_index(fields[1], len(uvs), path, lineno, "texture coordinate")
+            poly.append((v, t))
+        for k in range(1, len(poly) - 1):
+            corners += [poly[0], poly[k], poly[k + 1]]
+    if not corners:
+        raise MeshError(f"{path}: no triangles found")
+    pairs = np.asarray(corners, np.int64)
+    has_uv = pairs[:, 1] >= 0
+    if has_uv.any() and not has_uv.all():
+        raise MeshError(
+            f"{path}: {int((~has_uv).sum())} face corners have no texture coordinate; "
+            "every face needs v/vt indices"
+        )
+    v_all = np.asarray(positions, np.float64)
+    if has_uv.all():
+        # One vertex per distinct (position, uv) pair.
+        keys, first, inverse = np.unique(pairs, axis=0, return_index=True, return_inverse=True)
+        inverse = inverse.ravel()
+        if len(np.unique(keys[:, 0])) == len(keys):  # each position has one uv: file order
+            order = np.argsort(keys[:, 0], kind="stable")
+        else:  # seams: order of first use
+            order = np.argsort(first, kind="stable")
+        rank = np.empty(len(keys), np.int64)
+        rank[order] = np.arange(len(keys))
+        keys = keys[order]
+        faces = rank[inverse].reshape(-1, 3)
+        vertices = v_all[keys[:, 0]]
+        uv = np.asarray(uvs, np.float64)[keys[:, 1]]
+    else:
+        used, inverse = np.unique(pairs[:, 0], return_inverse=True)
+        faces = inverse.ravel().reshape(-1, 3)
+        vertices, uv = v_all[used], None
+    return MeshData(vertices, faces, uv, name=str(path))
+
+
 def load_mesh(path: str | Path) -> MeshData:
-    """Read an OBJ/PLY/GLB with its UVs, keeping seam vertices apart (no merging)."""
+    """Read an OBJ/PLY/GLB with its UVs, keeping seam vertices apart (no merging).
+
+    OBJ files are read by :func:`_read_obj` (unused vertices dropped, UVs kept); other formats
+    through trimesh.
+    """
     path = Path(path)
     if not path.is_file():
         raise MeshError(f"{path}: no such mesh file")
+    if path.suffix.lower() == ".obj":
+        return _read_obj(path)
     try:
         loaded = trimesh.load(path, process=False, maintain_order=True, force="mesh")
     except Exception as err:  # trimesh raises many types for bad files
