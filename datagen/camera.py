@@ -52,6 +52,10 @@ class Camera:
         height: int = 256,
     ) -> Camera:
         eye_, target_, up_ = (np.asarray(v, np.float64) for v in (eye, target, up))
+        if not (np.isfinite(eye_).all() and np.isfinite(target_).all()):
+            raise ValueError(f"camera eye {tuple(eye_)} and target must be finite")
+        if np.linalg.norm(target_ - eye_) < 1e-9:
+            raise ValueError(f"camera eye {tuple(eye_)} is at its target: no view direction")
         z = target_ - eye_
         z /= np.linalg.norm(z)
         x = np.cross(z, up_)  # OpenCV: x right = forward x up

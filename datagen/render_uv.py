@@ -28,23 +28,34 @@ and ``main``; the parts live in :mod:`datagen.dataset` (plan, inputs, sample, pa
 
 from __future__ import annotations
 
+import ast
+import importlib.util
 import json
+import math
 import os
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 import numpy as np
 import tyro
 from tqdm import tqdm
 
 from datagen.dataset.config import DatasetError, RenderUVConfig
-from datagen.dataset.inputs import load_envmaps, subject_names
+from datagen.dataset.inputs import head_front, load_envmaps, subject_names
 from datagen.dataset.pack import SCHEMA_VERSION, merge
 from datagen.dataset.plan import SamplePlan, plan_dataset
-from datagen.dataset.sample import clean_stale_tmp, is_done, render_subject
+from datagen.dataset.sample import (
+    check_sample,
+    clean_stale_tmp,
+    is_done,
+    remove_sample,
+    render_subject,
+)
 from datagen.subjects import SubjectError
 from envmaps.io import EnvmapError
+from mitsuba_backend import ENV_VARIANT, BackendError
 from uvmaps.image_io import atomic_path
 
 __all__ = ["SCHEMA_VERSION", "DatasetError", "RenderUVConfig", "main", "plan_dataset", "run"]
@@ -83,16 +94,136 @@ def validate_config(cfg: RenderUVConfig) -> None:
     if not lo <= hi:
         raise DatasetError(f"--exposure-ev needs low <= high, got {cfg.exposure_ev}")
     parse_shard(cfg.shard)
+    distance = cfg.camera_distance
+    if cfg.view == "camera" and not (math.isfinite(distance) and distance > 0):
+        raise DatasetError(
+            f"--camera-distance must be a positive distance in metres, got {cfg.camera_distance}"
+        )
+    if cfg.variant is not None:
+        _check_variant(cfg.variant)
+    _check_out_path(cfg.out)
+
+
+CAMERA_CLEARANCE = 0.02
+"""Metres the frontal camera must keep in front of the embedded model's mean face, whose
+sampled identities and expressions reach a little further forward than the mean."""
+
+
+def mitsuba_variants() -> list[str] | None:
+    """The variants this Mitsuba build has, read from its generated ``config.py`` without
+    importing mitsuba (which would load drjit before ``mitsuba_backend`` pins its LLVM); None
+    when that list cannot be read."""
+    try:
+        spec = importlib.util.find_spec("mitsuba")
+    except (ImportError, ValueError):
+        return None
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    folder = Path(next(iter(spec.submodule_search_locations)))
+    try:
+        tree = ast.parse((folder / "config.py").read_text())
+    except (OSError, SyntaxError, ValueError):
+        return None
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and any(
+            isinstance(t, ast.Name) and t.id == "MI_VARIANTS" for t in node.targets
+        ):
+            try:
+                names = ast.literal_eval(node.value)
+            except ValueError:
+                return None
+            return [str(n) for n in names if list(folder.glob(f"{n}.*"))]
+    return None
+
+
+def _check_variant(variant: str) -> None:
+    known = mitsuba_variants()
+    if known is not None and variant not in known:
+        raise DatasetError(
+            f"--variant {variant!r} is not a Mitsuba variant of this installation; "
+            f"have {', '.join(known)} (or leave it out: {ENV_VARIANT} or automatic)"
+        )
+
+
+def _check_out_path(out: Path) -> None:
+    """--out must be a folder, or a path whose nearest existing parent is a writable folder."""
+    if out.exists() and not out.is_dir():
+        raise DatasetError(f"--out {out}: exists and is not a folder")
+    parent = out
+    while not parent.exists():
+        if parent.parent == parent:
+            break
+        parent = parent.parent
+    if not parent.is_dir():
+        raise DatasetError(f"--out {out}: {parent} is not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise DatasetError(f"--out {out}: cannot write in {parent} (permission denied)")
+
+
+def _check_camera(cfg: RenderUVConfig, folders: dict[str, Path]) -> None:
+    """Refuse a frontal camera inside (or grazing) a head, before anything is rendered."""
+    if cfg.view != "camera":
+        return
+    front, who = head_front(cfg, folders)
+    need = front + (CAMERA_CLEARANCE if not folders else 0.0)
+    if not cfg.camera_distance > need:
+        raise DatasetError(
+            f"--camera-distance {cfg.camera_distance} puts the camera inside the head of "
+            f"{who} (it reaches z = {front:.3f} m; use more than {need:.3f})"
+        )
+
+
+def _warn_map_reuse(cfg: RenderUVConfig, plan) -> None:
+    """Warn when the train split has fewer maps than --per-subject (its subjects reuse maps)."""
+    maps = plan.envmap_split["train"]
+    if cfg.per_subject > len(maps):
+        print(
+            f"datagen.render_uv: warning: --per-subject {cfg.per_subject} is more than the "
+            f"{len(maps)} training environment maps; each training subject reuses maps",
+            file=sys.stderr,
+        )
+
+
+def _read_json_object(path: Path) -> dict:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as err:
+        raise DatasetError(
+            f"{path}: not valid JSON ({type(err).__name__}: {err}); the file is damaged or "
+            "truncated: delete it (it is rebuilt) or use another --out"
+        ) from None
+    if not isinstance(data, dict):
+        raise DatasetError(f"{path}: expected a JSON object, got {type(data).__name__}")
+    return data
+
+
+def _recheck_samples(cfg: RenderUVConfig, plan) -> list[str]:
+    """Remove finished samples that are unreadable, non-finite, out of range or of another
+    size, naming each on stderr; they are rendered again (by the shard they belong to)."""
+    bad = []
+    for s in plan.samples:
+        if not is_done(cfg.out, s.id):
+            continue
+        why = check_sample(cfg.out, s.id, cfg.res)
+        if why is not None:
+            print(f"datagen.render_uv: {s.id}: {why}; rendering it again", file=sys.stderr)
+            remove_sample(cfg.out, s.id)
+            bad.append(s.id)
+    return bad
 
 
 # ----------------------------------------------------------------------------- the command
 
 
 def _check_out(cfg: RenderUVConfig) -> None:
-    """Refuse to mix datasets: an existing config.json must describe the same content."""
+    """Refuse to mix datasets: an existing config.json must describe the same content; refuse
+    a damaged config.json or manifest.json."""
+    manifest = cfg.out / "manifest.json"
+    if manifest.exists():
+        _read_json_object(manifest)
     path = cfg.out / "config.json"
-    if path.is_file():
-        old = json.loads(path.read_text())
+    if path.exists():
+        old = _read_json_object(path)
         if old != cfg.content():
             diff = sorted(
                 k for k in set(old) | set(cfg.content()) if old.get(k) != cfg.content().get(k)
@@ -122,7 +253,9 @@ def run(cfg: RenderUVConfig, progress: bool = True) -> dict:
     envmaps = load_envmaps(cfg.envmaps)
     names, folders = subject_names(cfg)
     plan = plan_dataset(cfg, names, sorted(envmaps))
+    _check_camera(cfg, folders)
     _check_out(cfg)
+    _warn_map_reuse(cfg, plan)
     # Inputs are valid: from here on the folder is written.
     cfg.out.mkdir(parents=True, exist_ok=True)
     (cfg.out / "samples").mkdir(exist_ok=True)
@@ -130,6 +263,7 @@ def run(cfg: RenderUVConfig, progress: bool = True) -> dict:
         with atomic_path(cfg.out / "config.json") as tmp:
             tmp.write_text(json.dumps(cfg.content(), indent=1, sort_keys=True))
     clean_stale_tmp(cfg.out)
+    _recheck_samples(cfg, plan)
 
     shard, n_shards = parse_shard(cfg.shard)
     mine = [(i, n) for i, n in enumerate(names) if i % n_shards == shard]
@@ -181,7 +315,7 @@ def main(argv: list[str] | None = None) -> int:
     cfg = tyro.cli(RenderUVConfig, args=argv, description=__doc__.splitlines()[0])
     try:
         summary = run(cfg)
-    except (DatasetError, EnvmapError, SubjectError) as err:
+    except (DatasetError, EnvmapError, SubjectError, BackendError) as err:
         print(f"datagen.render_uv: error: {err}", file=sys.stderr)
         return 2
     rate = summary["written"] / summary["seconds"] if summary["seconds"] > 0 else 0.0

@@ -49,8 +49,9 @@ def validate_envmap(array: np.ndarray, source: str = "array") -> np.ndarray:
 
     Accepts (H, W, 3) and (H, W, 4) (alpha is dropped). Rejects other channel counts (a
     one-channel map is refused rather than broadcast, since a grey map is more often a mistake
-    than intended), non-finite or negative values, an empty map, and any aspect other than
-    W = 2 H. ``source`` names the array in the error message (e.g. the file path).
+    than intended), non-finite or negative values, an empty map, a map under 2 texels high, and
+    any aspect other than W = 2 H. ``source`` names the array in the error message (e.g. the
+    file path).
     """
     data = np.asarray(array)
     if data.ndim != 3:
@@ -65,6 +66,11 @@ def validate_envmap(array: np.ndarray, source: str = "array") -> np.ndarray:
         )
     if h == 0 or w == 0:
         raise EnvmapError(f"{source}: empty map of shape {data.shape}")
+    if h < 2:
+        raise EnvmapError(
+            f"{source}: a lat-long map needs at least 2 texels in each dimension (2 x 4, H x W), "
+            f"got {h} x {w}"
+        )
     if w != 2 * h:
         raise EnvmapError(
             f"{source}: a lat-long map needs width = 2 x height, got {w} x {h} (W x H)"

@@ -8,17 +8,46 @@ import numpy as np
 
 from datagen.dataset.config import DatasetError, RenderUVConfig
 from datagen.subjects import Subject, list_subjects, load_subject
-from envmaps.io import list_envmaps, read_envmap
+from envmaps.io import EnvmapError, list_envmaps, read_envmap
+from envmaps.latlong import mean_radiance
 
-__all__ = ["byo_subject", "load_envmaps", "subject_names"]
+__all__ = ["MIN_MEAN_RADIANCE", "byo_subject", "head_front", "load_envmaps", "subject_names"]
+
+MIN_MEAN_RADIANCE = 1e-12
+"""A map darker than this (mean radiance) cannot be normalised: it is refused as black."""
 
 
 def load_envmaps(folder: Path) -> dict[str, np.ndarray]:
-    """Every map of the folder, read and validated (errors name the file)."""
+    """Every map of the folder, read and validated (errors name the file); black maps refused."""
     maps = {}
     for path in list_envmaps(folder):
-        maps[path.name] = read_envmap(path)
+        env = read_envmap(path)
+        mean = mean_radiance(env)
+        if not mean > MIN_MEAN_RADIANCE:
+            raise EnvmapError(
+                f"{path}: the map is black (mean radiance {mean:.3g}); it cannot be normalised "
+                "to mean radiance 1 and would light nothing"
+            )
+        maps[path.name] = env
     return maps
+
+
+def head_front(cfg: RenderUVConfig, folders: dict[str, Path]) -> tuple[float, str]:
+    """The largest z any subject's head reaches (metres) and that subject's name.
+
+    For the embedded model this is its mean face, for bring-your-own subjects every mesh; the
+    frontal camera of ``--view camera`` at (0, 0, --camera-distance) must lie beyond it.
+    """
+    if not folders:
+        from datagen.face_model import FaceModel
+
+        return float(FaceModel.default().mean_vertices[:, 2].max()), "the embedded face model"
+    front, name = -np.inf, ""
+    for subject_name, folder in folders.items():
+        z = float(load_subject(folder).mesh.vertices[:, 2].max())
+        if z > front:
+            front, name = z, subject_name
+    return front, name
 
 
 def subject_names(cfg: RenderUVConfig) -> tuple[list[str], dict[str, Path]]:

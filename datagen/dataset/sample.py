@@ -7,17 +7,19 @@ folders of dead processes on this host.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import json
 import os
 import shutil
 import socket
+import sys
 from pathlib import Path
 
 import numpy as np
 
-from datagen.dataset.config import RenderUVConfig
+from datagen.dataset.config import DatasetError, RenderUVConfig
 from datagen.dataset.inputs import byo_subject
 from datagen.dataset.plan import FACE, SKIN, SamplePlan, rng
 from datagen.default_faces import FaceGenerator
@@ -25,9 +27,20 @@ from datagen.subjects import Subject
 from envmaps.io import read_envmap
 from envmaps.latlong import mean_radiance
 from uvmaps.conventions import FACE_MASK_CHANNEL, MAPS
-from uvmaps.image_io import write_exr, write_png
+from uvmaps.image_io import ImageFileError, read_exr, read_png, write_exr, write_png
 
-__all__ = ["clean_stale_tmp", "is_done", "make_subject", "render_subject", "sample_dir"]
+__all__ = [
+    "check_sample",
+    "clean_stale_tmp",
+    "is_done",
+    "make_subject",
+    "remove_sample",
+    "render_subject",
+    "sample_dir",
+]
+
+_RANGE_TOL = 1e-6  # written maps lie in their ranges exactly; this only absorbs float rounding
+_NORMAL_TOL = 1e-2  # |n| of a written normal is 1 to float32 precision
 
 
 @functools.cache
@@ -104,6 +117,74 @@ def is_done(out: Path, sample_id: str) -> bool:
     return (sample_dir(out, sample_id) / "record.json").is_file()
 
 
+@contextlib.contextmanager
+def _quiet_stderr():
+    """Silence file descriptor 2 (C libraries' messages) for the duration of the block."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
+def check_sample(out: Path, sample_id: str, res: int) -> str | None:
+    """Why a finished sample cannot be used, or None when it is sound.
+
+    Every map must be readable, finite, (res, res, C) with its channel count and in its range
+    (texture >= 0, albedos in [0, 1], normals of unit length); the mask readable and (res,
+    res); record.json and subject.json JSON objects.
+    """
+    folder = sample_dir(out, sample_id)
+    for name in ("record.json", "subject.json"):
+        try:
+            data = json.loads((folder / name).read_text())
+        except (OSError, UnicodeDecodeError, ValueError) as err:
+            return f"{name} unreadable ({type(err).__name__})"
+        if not isinstance(data, dict):
+            return f"{name} is not a JSON object"
+    for spec in MAPS.values():
+        try:
+            with _quiet_stderr():  # the EXR library prints its own line for a damaged file
+                image = read_exr(folder / spec.file)
+        except (ImageFileError, OSError) as err:
+            return f"{spec.file} unreadable ({str(err).split(': ', 1)[-1]})"
+        if image.shape != (res, res, spec.width):
+            return f"{spec.file} is {image.shape}, expected {(res, res, spec.width)}"
+        if not np.isfinite(image).all():
+            return f"{spec.file} holds {int((~np.isfinite(image)).sum())} NaN or infinite values"
+        if spec.name == "normals":
+            length = np.linalg.norm(image.astype(np.float64), axis=-1)
+            if np.abs(length - 1.0).max() > _NORMAL_TOL:
+                return f"{spec.file} holds normals of length {length.min():.3g}..{length.max():.3g}"
+            continue
+        lo, hi = spec.value_range
+        if image.min() < lo - _RANGE_TOL or (hi is not None and image.max() > hi + _RANGE_TOL):
+            return (
+                f"{spec.file} values [{image.min():.4g}, {image.max():.4g}] outside "
+                f"[{lo}, {'inf' if hi is None else hi}]"
+            )
+    mask_file = FACE_MASK_CHANNEL["file"]
+    try:
+        mask = read_png(folder / mask_file)
+    except (ImageFileError, OSError, ValueError) as err:
+        return f"{mask_file} unreadable ({type(err).__name__})"
+    if mask.shape[:2] != (res, res):
+        return f"{mask_file} is {mask.shape[:2]}, expected {(res, res)}"
+    return None
+
+
+def remove_sample(out: Path, sample_id: str) -> None:
+    """Delete a finished sample so that it is rendered again (record.json goes first, so a
+    crash midway leaves an unfinished sample, never a finished one with missing files)."""
+    folder = sample_dir(out, sample_id)
+    (folder / "record.json").unlink(missing_ok=True)
+    shutil.rmtree(folder, ignore_errors=True)
+
+
 def render_subject(cfg: RenderUVConfig, index: int, name: str, folders: dict[str, Path],
                    samples: list[SamplePlan]) -> list[str]:  # fmt: skip
     """Render the subject's unfinished samples; returns the ids written."""
@@ -125,6 +206,12 @@ def render_subject(cfg: RenderUVConfig, index: int, name: str, folders: dict[str
         camera = None
         if cfg.view == "camera":
             camera = (0.0, 0.0, cfg.camera_distance)
+            front = float(subject.mesh.vertices[:, 2].max())
+            if not cfg.camera_distance > front:
+                raise DatasetError(
+                    f"--camera-distance {cfg.camera_distance} puts the camera inside the head "
+                    f"of {name} (its front reaches z = {front:.3f} m)"
+                )
         settings = BakeSettings(
             spp=cfg.spp, max_depth=cfg.max_depth, view=cfg.view, camera_position=camera,
             seed=s.seed,
