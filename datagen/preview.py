@@ -17,6 +17,7 @@ import tyro
 
 from datagen.dataset.pack import pack_sample
 from uvmaps.figures import image_grid
+from uvmaps.image_io import ImageFileError
 
 __all__ = ["PreviewConfig", "contact_sheet", "main"]
 
@@ -51,23 +52,40 @@ def contact_sheet(dataset: Path, ids: list[str], records: dict[str, dict], path:
     )  # fmt: skip
 
 
+def _error(message: str) -> int:
+    print(f"datagen.preview: error: {message}", file=sys.stderr)
+    return 2
+
+
 def main(argv: list[str] | None = None) -> int:
     cfg = tyro.cli(PreviewConfig, args=argv, description=__doc__.splitlines()[0])
+    if cfg.n < 1:
+        return _error(f"--n must be at least 1, got {cfg.n}")
+    out = cfg.out or cfg.dataset / "preview.png"
+    if out.is_dir():
+        return _error(f"--out {out}: is a folder; give a .png file name")
     manifest_path = cfg.dataset / "manifest.json"
     if not manifest_path.is_file():
-        print(f"datagen.preview: error: {manifest_path}: no manifest (dataset incomplete?)",
-              file=sys.stderr)  # fmt: skip
-        return 2
-    manifest = json.loads(manifest_path.read_text())
-    records = {r["id"]: r for r in manifest["samples"]}
-    ids = sorted(i for i, r in records.items() if cfg.split in (None, r["split"]))
+        return _error(f"{manifest_path}: no manifest (dataset incomplete?)")
+    try:
+        manifest = json.loads(manifest_path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as err:
+        return _error(f"{manifest_path}: not valid JSON ({type(err).__name__}: {err})")
+    samples = manifest.get("samples") if isinstance(manifest, dict) else None
+    if not isinstance(samples, list) or not all(
+        isinstance(r, dict) and isinstance(r.get("id"), str) for r in samples
+    ):
+        return _error(f"{manifest_path}: not a dataset manifest (a JSON object with 'samples')")
+    records = {r["id"]: r for r in samples}
+    ids = sorted(i for i, r in records.items() if cfg.split in (None, r.get("split")))
     if not ids:
-        print(f"datagen.preview: error: no samples in split {cfg.split!r}", file=sys.stderr)
-        return 2
+        return _error(f"no samples in split {cfg.split!r}")
     rng = np.random.default_rng(cfg.seed)
     chosen = sorted(rng.choice(ids, size=min(cfg.n, len(ids)), replace=False))
-    out = cfg.out or cfg.dataset / "preview.png"
-    contact_sheet(cfg.dataset, list(chosen), records, out)
+    try:
+        contact_sheet(cfg.dataset, list(chosen), records, out)
+    except (ImageFileError, OSError, KeyError) as err:
+        return _error(f"{cfg.dataset}: cannot read a sample ({err})")
     print(f"datagen.preview: {len(chosen)} samples -> {out}")
     return 0
 
