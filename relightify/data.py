@@ -7,6 +7,12 @@
 in [-1, 1] (``x * 2 - 1``), resized to the preset's ``res`` by area averaging (an exact box
 mean when ``H`` is a multiple of ``res``; normals are then no longer exactly unit length, as in
 any filtered normal map). The face mask is resized the same way and thresholded at 1/2.
+
+Opening a split checks what it reads and raises ``DataError`` naming the file: a
+``manifest.json`` that is not a JSON object, a packed array that is missing, truncated (shorter
+than its ``.npy`` header says) or not an array, and maps with NaN, infinite or out-of-range
+(outside [0, 1]) values, counted in chunks of about 32 MB over the memory map (float16 on
+its bits: 0.04 s for 65 million values in the page cache on this machine).
 """
 
 from __future__ import annotations
@@ -29,7 +35,9 @@ from uvmaps.conventions import (
 __all__ = [
     "DataError",
     "PackedSplit",
+    "check_model_space",
     "manifest_sha256",
+    "read_manifest",
     "resize_maps",
     "to_unit",
 ]
@@ -45,6 +53,30 @@ def manifest_sha256(root: str | Path) -> str:
     if not path.is_file():
         raise DataError(f"{path}: no manifest.json (is {root} a dataset folder?)")
     return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def read_manifest(root: str | Path) -> dict:
+    """``root/manifest.json`` as a dict; ``DataError`` naming the file when it is missing,
+    unreadable, not JSON (e.g. truncated) or not a JSON object."""
+    path = Path(root) / "manifest.json"
+    if not path.is_file():
+        raise DataError(f"{path}: no manifest.json (is {root} a dataset folder?)")
+    try:
+        manifest = json.loads(path.read_bytes().decode("utf-8"))
+    except OSError as err:
+        raise DataError(f"{path}: cannot read the manifest ({err.strerror or err})") from None
+    except UnicodeDecodeError:
+        raise DataError(f"{path}: not a JSON manifest (not UTF-8 text)") from None
+    except json.JSONDecodeError as err:
+        raise DataError(
+            f"{path}: not valid JSON ({err.msg} at line {err.lineno} column {err.colno}; "
+            "truncated?)"
+        ) from None
+    if not isinstance(manifest, dict):
+        raise DataError(
+            f"{path}: the manifest is a JSON {type(manifest).__name__}, expected an object"
+        )
+    return manifest
 
 
 def resize_maps(x: torch.Tensor, res: int) -> torch.Tensor:
@@ -72,8 +104,8 @@ class PackedSplit:
     def __init__(self, root: str | Path, split: str, res: int) -> None:
         self.root = Path(root)
         manifest_path = self.root / "manifest.json"
+        manifest = read_manifest(self.root)
         self.manifest_sha256 = manifest_sha256(self.root)
-        manifest = json.loads(manifest_path.read_text())
         try:
             info = manifest["packed"]["splits"][split]
             self.ids: list[str] = list(info["ids"])
@@ -82,6 +114,11 @@ class PackedSplit:
         except KeyError as err:
             raise DataError(
                 f"{manifest_path}: no packed split {split!r} (missing key {err})"
+            ) from None
+        except TypeError:
+            raise DataError(
+                f"{manifest_path}: packed.splits.{split} is not an object with 'ids', 'data' "
+                "and 'face_mask'"
             ) from None
         problems = channel_mismatches(manifest)
         if problems:
@@ -99,6 +136,7 @@ class PackedSplit:
                 f"{len(self.ids)} ids; expected (N, H, W, {NUM_CHANNELS}), (N, H, W), N = ids"
             )
         self.source_res = (h, w)
+        check_model_space(self.data, data_path, self.ids)
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -116,10 +154,84 @@ class PackedSplit:
         return maps.contiguous(), face
 
 
+def _npy_data_size(path: Path) -> tuple[int, int] | None:
+    """(header length, data bytes) that a ``.npy`` file's header declares, or None when the
+    header cannot be read (``np.load`` then says why)."""
+    fmt = np.lib.format
+    try:
+        with open(path, "rb") as f:
+            version = fmt.read_magic(f)
+            read = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
+            shape, _, dtype = read(f)
+            offset = f.tell()
+    except (ValueError, OSError, EOFError, SyntaxError):
+        return None
+    if dtype.hasobject:
+        return None
+    return offset, int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+
+
 def _load_array(path: Path, ndim: int) -> np.ndarray:
     if not path.is_file():
         raise DataError(f"{path}: packed array missing (re-run datagen.render_uv to pack)")
-    array = np.load(path, mmap_mode="r", allow_pickle=False)
+    declared = _npy_data_size(path)
+    size = path.stat().st_size
+    if declared is not None and size < sum(declared):
+        raise DataError(
+            f"{path}: truncated packed array: the file is {size} bytes, its header says "
+            f"{sum(declared)} (re-run datagen.render_uv to pack)"
+        )
+    try:
+        array = np.load(path, mmap_mode="r", allow_pickle=False)
+    except (ValueError, OSError, EOFError) as err:
+        raise DataError(f"{path}: not a readable .npy array ({err}; truncated?)") from None
+    if not isinstance(array, np.ndarray):
+        raise DataError(f"{path}: not a .npy array")
     if array.ndim != ndim:
         raise DataError(f"{path}: {array.ndim}-D array, expected {ndim}-D")
     return array
+
+
+_CHUNK_BYTES = 32 << 20
+
+
+def check_model_space(data: np.ndarray, path: str | Path, ids: list[str] | None = None) -> None:
+    """Raise ``DataError`` naming ``path`` unless every value of ``data`` (a packed array,
+    possibly memory-mapped, samples along axis 0) is finite and in [0, 1]: model space. Read
+    in chunks of about 32 MB; float16 is tested on its bits (finite and in [0, 1] is exactly
+    bit pattern <= 0x3C00, or 0x8000 for -0)."""
+    if not np.issubdtype(data.dtype, np.floating):
+        raise DataError(f"{path}: dtype {data.dtype}, expected floating point (float16)")
+    n = data.shape[0] if data.ndim else 1
+    rows = max(1, _CHUNK_BYTES // max(1, data[:1].nbytes))
+    nonfinite = outside = 0
+    first = None
+    for start in range(0, n, rows):
+        chunk = np.asarray(data[start : start + rows])
+        if chunk.size == 0:
+            continue
+        if chunk.dtype == np.float16:
+            bits = chunk.view(np.uint16)
+            if bits.max() <= 0x3C00:
+                continue
+            bad = (bits > 0x3C00) & (bits != 0x8000)
+            if not bad.any():
+                continue
+        else:
+            low, high = chunk.min(), chunk.max()
+            if low >= 0 and high <= 1:  # False for NaN
+                continue
+            bad = ~((chunk >= 0) & (chunk <= 1))
+        finite = np.isfinite(chunk)
+        nonfinite += int(chunk.size - np.count_nonzero(finite))
+        outside += int(np.count_nonzero(bad & finite))
+        if first is None:
+            first = start + int(np.argmax(bad.reshape(len(chunk), -1).any(1)))
+    if first is None:
+        return
+    where = f"sample {first}" + (f" ({ids[first]})" if ids is not None and first < len(ids) else "")
+    raise DataError(
+        f"{path}: {nonfinite} NaN or infinite value(s) and {outside} outside [0, 1] of "
+        f"{data.size} (first in {where}); packed arrays must hold model space [0, 1] "
+        "(re-run datagen.render_uv to pack)"
+    )
