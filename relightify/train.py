@@ -16,17 +16,25 @@ from __future__ import annotations
 import dataclasses
 import sys
 
+import torch
 import tyro
 
 from relightify.checkpoint import CheckpointError
-from relightify.data import DataError, manifest_sha256
+from relightify.data import DataError, manifest_sha256, read_manifest
 from relightify.presets import get_preset
 from relightify.training.autoencoders import AutoencoderStage, AutoencoderTrainConfig
 from relightify.training.diffusion import DiffusionStage, DiffusionTrainConfig
 from relightify.training.loop import ConfigMismatchError, run_loop
 from relightify.training.runtime import Runtime
 
-__all__ = ["AutoencoderTrainConfig", "DiffusionTrainConfig", "main", "resolve", "train"]
+__all__ = [
+    "AutoencoderTrainConfig",
+    "DiffusionTrainConfig",
+    "check_device",
+    "main",
+    "resolve",
+    "train",
+]
 
 
 def resolve(cfg: AutoencoderTrainConfig | DiffusionTrainConfig):
@@ -48,12 +56,27 @@ def resolve(cfg: AutoencoderTrainConfig | DiffusionTrainConfig):
             )
     if cfg.lr <= 0:
         raise ValueError(f"--lr must be positive, got {cfg.lr}")
+    if cfg.threads is not None and cfg.threads < 1:
+        raise ValueError(f"--threads must be positive, got {cfg.threads}")
+    check_device(cfg.device)
     return cfg
+
+
+def check_device(device: str) -> None:
+    """``ValueError`` naming ``--device`` unless it is auto, cpu, or cuda with CUDA present."""
+    if device not in ("auto", "cpu", "cuda"):
+        raise ValueError(f"--device {device}: not a device; use auto, cpu or cuda")
+    if device == "cuda" and not torch.cuda.is_available():
+        build = "a CPU-only build" if torch.version.cuda is None else "no GPU visible"
+        raise ValueError(
+            f"--device cuda: CUDA is not available (torch {torch.__version__}, {build})"
+        )
 
 
 def train(cfg: AutoencoderTrainConfig | DiffusionTrainConfig) -> dict:
     """Run (or resume) one stage; returns a summary (steps, seconds, resumed_from)."""
     cfg = resolve(cfg)
+    read_manifest(cfg.data)  # a missing or unreadable manifest fails before any work
     rt = Runtime.start(cfg.device, cfg.precision, cfg.threads)
     try:
         rt.local_slice(cfg.batch_size)  # fail before any work if the batch does not split

@@ -77,11 +77,13 @@ class TrainCommon:
     log_every: int = 10
     """Steps per row of log.csv (the mean of those steps' losses)."""
     seed: int = 0
-    device: Literal["auto", "cpu", "cuda"] = "auto"
+    device: str = "auto"
+    """auto (CUDA when available, else CPU), cpu or cuda; checked before any work."""
     precision: Literal["auto", "fp32", "bf16"] = "auto"
     """bf16 autocast on CUDA by default, fp32 on CPU."""
     threads: int | None = None
-    """torch CPU threads per process (default: torch's, or cores / processes under torchrun)."""
+    """torch CPU threads per process, >= 1 (default: torch's, or cores / processes under
+    torchrun)."""
     progress: bool = True
     """Show a progress bar (loss, iterations per second)."""
 

@@ -46,7 +46,7 @@ class Runtime:
         local_world = int(os.environ.get("LOCAL_WORLD_SIZE", str(world)))
         use_cuda = torch.cuda.is_available() if device == "auto" else device == "cuda"
         if use_cuda and not torch.cuda.is_available():
-            raise RuntimeError("--device cuda: CUDA is not available")
+            raise ValueError("--device cuda: CUDA is not available")
         dev = torch.device(f"cuda:{local_rank}" if use_cuda else "cpu")
         if use_cuda:
             torch.cuda.set_device(dev)
@@ -57,7 +57,7 @@ class Runtime:
         if precision == "auto":
             precision = "bf16" if use_cuda and torch.cuda.is_bf16_supported() else "fp32"
         if precision == "bf16" and not use_cuda:
-            raise RuntimeError("--precision bf16 is for CUDA; use fp32 on CPU")
+            raise ValueError("--precision bf16 is for CUDA; use fp32 on CPU")
         amp = torch.bfloat16 if precision == "bf16" else None
         if world > 1 and not dist.is_initialized():
             dist.init_process_group("nccl" if use_cuda else "gloo")
