@@ -15,13 +15,15 @@ The prior (the paper's Fig. 3)::
     python -m relightify.sample --checkpoint CKPT --unconditional N --out DIR
 
 writes ``sample_000/`` ... with the four maps each, a contact sheet of all of them and
-``config.json``. Inputs are checked before the model runs; every file is written atomically.
+``config.json``. Inputs are checked before the model runs (``--out``, ``--device`` and a
+non-empty ``--layout-mask`` before the model is even loaded); every file is written atomically.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -84,7 +86,7 @@ class SampleConfig:
     seed: int = 0
     """Seed of the start noise and of every step's noise."""
     device: str = "cpu"
-    """torch device, e.g. cuda."""
+    """torch device, e.g. cuda or cuda:1."""
 
 
 def _params(cfg: SampleConfig, name: str):
@@ -118,6 +120,61 @@ def _check_config(cfg: SampleConfig) -> str:
             f" {', '.join(INPAINTING)}"
         )
     return name
+
+
+def _check_out(out: Path) -> None:
+    """``ValueError`` naming ``--out`` when the folder cannot be made or written: an existing
+    file, a path under a file, or a folder without write permission (nothing is created)."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: is an existing file, not a folder")
+    existing = out
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise ValueError(f"--out {out}: {existing} is a file, so the folder cannot be made")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        what = "the folder" if existing == out else f"{existing}, where it would be made,"
+        raise ValueError(f"--out {out}: {what} is not writable")
+
+
+def _check_device(name: str) -> torch.device:
+    """The torch device ``--device`` names, or ``ValueError`` naming the option when it is no
+    device or one this torch cannot use."""
+    try:
+        device = torch.device(name)
+    except (RuntimeError, ValueError, TypeError):
+        raise ValueError(f"--device {name}: not a torch device (e.g. cpu, cuda, cuda:1)") from None
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            build = "a CPU-only build" if torch.version.cuda is None else "no GPU visible"
+            raise ValueError(
+                f"--device {name}: CUDA is not available (torch {torch.__version__}, {build})"
+            )
+        if device.index is not None and device.index >= torch.cuda.device_count():
+            raise ValueError(
+                f"--device {name}: there are {torch.cuda.device_count()} CUDA device(s)"
+            )
+        return device
+    try:
+        torch.empty(1, device=device)
+    except (RuntimeError, AssertionError) as err:
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise ValueError(f"--device {name}: cannot be used ({first})") from None
+    return device
+
+
+def _check_layout_mask(path: Path) -> None:
+    """An all-black ``--layout-mask`` leaves no face region to fill: refused up front."""
+    if not Path(path).is_file():
+        raise ValueError(f"--layout-mask {path}: no such file")
+    data = read_png(path)
+    grey = data[..., :1] if data.shape[2] <= 2 else data[..., :3].max(-1, keepdims=True)
+    if not (grey > 0.5).any():
+        raise ValueError(
+            f"--layout-mask {path}: empty (no texel above 0.5); it must be white on the UV"
+            " layout's face region"
+        )
 
 
 def _read_rgb(path: Path, res: int, what: str) -> np.ndarray:
@@ -218,11 +275,15 @@ def run(cfg: SampleConfig, model=None) -> dict:
     """Do what the config says; ``model`` (a ``LatentModel``) overrides the checkpoint."""
     name = _check_config(cfg)
     params = _params(cfg, name)
+    _check_out(cfg.out)
+    device = _check_device(cfg.device)
     for path in (cfg.partial, cfg.known_mask, cfg.known_normals):
         if path is not None and not Path(path).is_file():
             raise ValueError(f"{path}: no such file")
+    if cfg.layout_mask is not None:
+        _check_layout_mask(cfg.layout_mask)
     model = model if model is not None else _load_model(cfg)
-    model = model.to(torch.device(cfg.device))
+    model = model.to(device)
     mode = _prior if cfg.unconditional else _complete
     summary = mode(cfg, model, name, params)
     record = {
