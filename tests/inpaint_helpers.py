@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 
+import numpy as np
 import pytest
 import torch
 from torch import nn
@@ -34,3 +35,17 @@ def single_thread() -> Iterator[None]:
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(threads)
+
+
+def write_partial_texture(folder, res: int) -> tuple[np.ndarray, np.ndarray]:
+    """Write ``partial.png`` (random colours on the left half) and ``known_mask.png`` of size
+    res into ``folder``; returns (texture (res, res, 3), known (res, res)) as written."""
+    from uvmaps.image_io import write_png
+
+    rng = np.random.default_rng(0)
+    known = np.zeros((res, res), np.float32)
+    known[:, : res // 2] = 1.0
+    texture = rng.uniform(0.2, 0.8, (res, res, 3)).astype(np.float32) * known[..., None]
+    write_png(folder / "partial.png", texture)
+    write_png(folder / "known_mask.png", known)
+    return texture, known

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 import torch
 
+from tests.inpaint_helpers import write_partial_texture
 from tests.train_helpers import ROOT, ae_cfg, cli_args, write_packed_dataset
 from uvmaps.image_io import write_png
 
@@ -133,12 +134,7 @@ def test_train_refuses_cuda_without_cuda(tmp_path, dataset) -> None:
 def inputs(tmp_path) -> dict[str, Path]:
     folder = tmp_path / "inputs"
     folder.mkdir()
-    rng = np.random.default_rng(0)
-    known = np.zeros((RES, RES), np.float32)
-    known[:, : RES // 2] = 1.0
-    texture = rng.uniform(0.2, 0.8, (RES, RES, 3)).astype(np.float32) * known[..., None]
-    write_png(folder / "partial.png", texture)
-    write_png(folder / "known_mask.png", known)
+    write_partial_texture(folder, RES)
     write_png(folder / "black.png", np.zeros((RES, RES), np.float32))
     return {
         "partial": folder / "partial.png",

@@ -11,7 +11,7 @@ import pytest
 
 from relightify.model import LatentModel
 from relightify.sample import MAP_FILES, main
-from tests.inpaint_helpers import single_thread  # noqa: F401 (autouse fixture)
+from tests.inpaint_helpers import single_thread, write_partial_texture  # noqa: F401
 from uvmaps.image_io import read_png, write_png
 
 
@@ -21,12 +21,7 @@ def inputs(tmp_path_factory) -> dict[str, Path]:
     model = LatentModel.random("tiny", seed=0)
     model.save(folder / "model.safetensors")
     res = model.res
-    rng = np.random.default_rng(0)
-    known = np.zeros((res, res), np.float32)
-    known[:, : res // 2] = 1.0
-    texture = rng.uniform(0.2, 0.8, (res, res, 3)).astype(np.float32) * known[..., None]
-    write_png(folder / "partial.png", texture)
-    write_png(folder / "known_mask.png", known)
+    _, known = write_partial_texture(folder, res)
     write_png(folder / "small_mask.png", known[::2, ::2])
     write_png(folder / "normals.png", np.full((res, res, 3), [0.5, 0.5, 1.0], np.float32))
     return {
