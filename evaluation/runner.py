@@ -65,7 +65,7 @@ class EvalConfig:
     """Output folder; default ``results/<command>``."""
     cache: Path = Path("results/cache")
     """Cache of photographed inputs and completions (shared by the commands)."""
-    samples: int = 4
+    samples: int = 3
     """Test samples (one per subject, the split's maps alternating)."""
     split: str = "test"
     methods: tuple[str, ...] = M.CLASSICAL + M.SAMPLERS
