@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from relightify.reconstruct.unwrap import unwrap
 from uvmaps.conventions import MAPS, camera_encode, model_space
 
 __all__ = [
@@ -29,7 +30,6 @@ __all__ = [
     "area_downsample",
     "build_inputs",
     "choose_samples",
-    "unwrap",
 ]
 
 YAWS = (0, 30, -30, 60, -60, 90, -90)
@@ -131,51 +131,6 @@ def area_downsample(image: np.ndarray, res: int) -> np.ndarray:
         raise ProtocolError(f"cannot box-downsample {h}x{w} to {res}: not a multiple")
     f = h // res
     return image.reshape(res, f, res, f, *image.shape[2:]).mean((1, 3))
-
-
-def _bilinear(image: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Sample (H, W, C) at continuous pixel coordinates (pixel centres at +0.5)."""
-    h, w = image.shape[:2]
-    fx, fy = x - 0.5, y - 0.5
-    x0 = np.clip(np.floor(fx).astype(np.int64), 0, w - 2)
-    y0 = np.clip(np.floor(fy).astype(np.int64), 0, h - 2)
-    ax = np.clip(fx - x0, 0.0, 1.0)[..., None]
-    ay = np.clip(fy - y0, 0.0, 1.0)[..., None]
-    top = image[y0, x0] * (1 - ax) + image[y0, x0 + 1] * ax
-    bottom = image[y0 + 1, x0] * (1 - ax) + image[y0 + 1, x0 + 1] * ax
-    return top * (1 - ay) + bottom * ay
-
-
-def unwrap(render, camera, raster, min_cos: float, depth_tolerance: float):
-    """A camera render -> (radiance (H, W, 3) linear at the UV layout's texels, observed (H,
-    W) bool). A texel is observed when it is on the face, its interpolated normal faces the
-    camera with cosine >= ``min_cos``, it projects inside the photo with the 2x2 pixels of its
-    bilinear footprint all covered by the mesh, and its depth is within ``depth_tolerance``
-    of the photo's depth buffer there (no other surface in front)."""
-    pos = raster.position.reshape(-1, 3).astype(np.float64)
-    nrm = raster.normal.reshape(-1, 3).astype(np.float64)
-    centre = camera.centre
-    view = centre - pos
-    view /= np.maximum(np.linalg.norm(view, axis=1, keepdims=True), 1e-12)
-    facing = (nrm * view).sum(1) >= min_cos
-    pix = camera.project(pos)
-    x, y = pix[:, 0], pix[:, 1]
-    w, h = camera.width, camera.height
-    inside = (x >= 1.0) & (x <= w - 1.0) & (y >= 1.0) & (y <= h - 1.0)
-    xi = np.clip(np.floor(x - 0.5).astype(np.int64), 0, w - 2)
-    yi = np.clip(np.floor(y - 0.5).astype(np.int64), 0, h - 2)
-    covered = render.covered
-    foot = covered[yi, xi] & covered[yi, xi + 1] & covered[yi + 1, xi] & covered[yi + 1, xi + 1]
-    z = pos @ np.asarray(camera.R)[2] + np.asarray(camera.t)[2]
-    depth = render.depth
-    near = np.minimum.reduce([depth[yi, xi], depth[yi, xi + 1], depth[yi + 1, xi],
-                              depth[yi + 1, xi + 1]])  # fmt: skip
-    unoccluded = z <= near + depth_tolerance
-    observed = raster.face_mask.reshape(-1) & facing & inside & foot & unoccluded
-    radiance = _bilinear(render.image, x, y)
-    radiance = np.where(observed[:, None], radiance, 0.0)
-    shape = raster.face_mask.shape
-    return radiance.reshape(*shape, 3).astype(np.float32), observed.reshape(shape)
 
 
 def _camera(yaw: float, pitch: float, target: np.ndarray, cfg: ProtocolConfig, size: int):

@@ -16,7 +16,8 @@ from skimage.metrics import peak_signal_noise_ratio, structural_similarity
 
 from evaluation import methods as M
 from evaluation.metrics import psnr_region, ssim_region
-from evaluation.protocol import area_downsample, unwrap
+from evaluation.protocol import area_downsample
+from relightify.reconstruct.unwrap import unwrap
 
 ROOT = Path(__file__).resolve().parents[1]
 
