@@ -65,7 +65,7 @@ class EvalConfig:
     """Output folder; default ``results/<command>``."""
     cache: Path = Path("results/cache")
     """Cache of photographed inputs and completions (shared by the commands)."""
-    samples: int = 3
+    samples: int = 4
     """Test samples (one per subject, the split's maps alternating)."""
     split: str = "test"
     methods: tuple[str, ...] = M.CLASSICAL + M.SAMPLERS
@@ -242,9 +242,11 @@ def _score(inputs: ProtocolInputs, yaw: int, method: str, maps: np.ndarray, call
     )  # fmt: skip
 
 
-def evaluate(cfg: EvalConfig, extra_methods=None) -> list[Row]:
+def evaluate(cfg: EvalConfig, extra_methods=None, examples: list | None = None) -> list[Row]:
     """Every chosen sample x method x yaw, scored; ``extra_methods`` maps a name to a function
-    (inputs, yaw, context) -> maps (res, res, 10) for baselines scored beside the methods."""
+    (inputs, yaw, context) -> maps (res, res, 10) for baselines scored beside the methods.
+    ``examples``: if given, gets (inputs, {method: maps (yaws, res, res, 10)}) of the first
+    sample, for a figure."""
     from tqdm import tqdm
 
     ev = Evaluation(cfg)
@@ -257,16 +259,22 @@ def evaluate(cfg: EvalConfig, extra_methods=None) -> list[Row]:
         bar.set_postfix_str(f"{record['id']}: inputs")
         inputs = ev.inputs(record, index)
         bar.update(1)
+        shown: dict[str, np.ndarray] = {}
         for method in methods:
             bar.set_postfix_str(f"{record['id']}: {method}")
             done = ev.completions(method, inputs, index)
+            shown[method] = done["maps"]
             for j, yaw in enumerate(inputs.partial):
                 rows.append(_score(inputs, yaw, method, done["maps"][j], done["calls"],
                                    done["seconds"]))  # fmt: skip
             bar.update(1)
         for name, fn in (extra_methods or {}).items():
-            for yaw in inputs.partial:
-                rows.append(_score(inputs, yaw, name, fn(inputs, yaw, ev.context), 0.0, 0.0))
+            maps = [fn(inputs, yaw, ev.context) for yaw in inputs.partial]
+            pairs = zip(inputs.partial, maps, strict=True)
+            rows += [_score(inputs, yaw, name, m, 0.0, 0.0) for yaw, m in pairs]
+            shown[name] = np.stack(maps)
+        if examples is not None and index == 0:
+            examples.append((inputs, shown))
     bar.close()
     return rows
 
@@ -307,15 +315,37 @@ def read_metrics(path: Path) -> list[dict]:
 # ----------------------------------------------------------------------------- the commands
 
 
+def draw_examples(path: Path, inputs: ProtocolInputs, shown: dict[str, np.ndarray]) -> None:
+    """One row per yaw of one sample: the photo, the partial texture, each method's texture,
+    diffuse albedo, specular albedo and normals as separate rows below, and the truths."""
+    from uvmaps.figures import image_grid
+
+    yaws = list(inputs.partial)
+    t, ad = slice(*MAP_CHANNELS["texture"]), slice(*MAP_CHANNELS["diffuse_albedo"])
+    rows, labels = [], []
+    for j, yaw in enumerate(yaws):
+        textures = [maps[j][..., t] for maps in shown.values()]
+        rows.append([inputs.photos[yaw], inputs.partial[yaw], *textures, inputs.fused_texture])
+        labels.append(f"yaw {yaw}°")
+    rows.append([None, None, *[maps[0][..., ad] for maps in shown.values()],
+                 inputs.truth[..., ad]])  # fmt: skip
+    labels.append(f"diffuse albedo\n(from yaw {yaws[0]}°)")
+    titles = ["photo", "partial", *shown, "truth (multi-view T; Ad)"]
+    image_grid(path, rows, col_titles=titles, row_labels=labels, panel_size=(1.6, 1.7),
+               title=f"{inputs.sample_id} under {inputs.envmap}", fontsize=7)  # fmt: skip
+
+
 def metrics_rows(cfg: EvalConfig, out: Path, extra_methods=None) -> list[dict]:
-    """The rows of ``out/metrics.csv``: computed first (and written with ``config.json``)
-    unless ``--from-metrics``."""
+    """The rows of ``out/metrics.csv``: computed first (and written with ``config.json`` and
+    ``examples.png``, a figure of the first sample) unless ``--from-metrics``."""
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} is a file, not a folder")
     if not cfg.from_metrics:
-        rows = evaluate(cfg, extra_methods)
+        examples: list = []
+        rows = evaluate(cfg, extra_methods, examples)
         out.mkdir(parents=True, exist_ok=True)
         write_metrics(rows, out / "metrics.csv")
+        draw_examples(out / "examples.png", *examples[0])
         record = {k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()}
         with atomic_path(out / "config.json") as tmp:
             tmp.write_text(json.dumps(record, indent=1, default=list))

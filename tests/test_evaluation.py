@@ -160,7 +160,8 @@ def test_table_commands_quick_end_to_end(tiny_dataset: Path, tmp_path: Path) -> 
     common = ["--data", str(tiny_dataset), "--cache", str(cache), "--quick"]
     mp = _run("evaluation.multipie_table", *common, "--out", str(tmp_path / "mp"))
     assert mp.returncode == 0, mp.stderr
-    for name in ("metrics.csv", "table.md", "table.csv", "table.tex", "psnr_by_yaw.png"):
+    for name in ("metrics.csv", "table.md", "table.csv", "table.tex", "psnr_by_yaw.png",
+                 "examples.png"):  # fmt: skip
         assert (tmp_path / "mp" / name).is_file(), name
     rows = list(csv.DictReader(open(tmp_path / "mp" / "metrics.csv")))
     methods = {r["method"] for r in rows}
