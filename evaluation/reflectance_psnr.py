@@ -85,8 +85,9 @@ def make_tables(rows: list[dict], yaw: int) -> list[Table]:
         if m in M.SAMPLERS:
             timing.add(m, mean_of(rows, "model_calls", method=m),
                        mean_of(rows, "seconds", method=m), PAPER_SECONDS[m])  # fmt: skip
-    timing.note = ("Seconds: the sampling loop of one batch (all yaws of a sample) over its "
-                   "size, CPU threads as configured.")  # fmt: skip
+    timing.note = ("Model calls: denoiser calls of one completion (a batch of all yaws of a "
+                   "sample is completed in as many calls). Seconds: the sampling loop of that "
+                   "batch over its size, CPU threads as configured.")  # fmt: skip
     return [t, timing, p]
 
 

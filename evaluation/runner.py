@@ -120,8 +120,8 @@ class Row:
     ssim_specular_albedo: float
     psnr_normals: float
     ssim_normals: float
-    model_calls: float  # per completion
-    seconds: float  # per completion (the batch's time over its size)
+    model_calls: float  # per completion: the batch's calls (each call denoises all of it)
+    seconds: float  # per completion: the batch's sampling time over its size
     extra: dict = field(default_factory=dict)
 
 
@@ -208,7 +208,7 @@ class Evaluation:
         result = M.run_method(method, batch, self.context, seed=self.cfg.seed * 1000 + index)
         record = {
             "maps": result.maps.astype(np.float32),
-            "calls": result.model_calls / len(yaws),
+            "calls": result.model_calls,  # every call denoises the whole batch
             "seconds": result.seconds / len(yaws),
         }
         with atomic_path(path) as tmp, open(tmp, "wb") as f:

@@ -167,6 +167,8 @@ def test_table_commands_quick_end_to_end(tiny_dataset: Path, tmp_path: Path) -> 
     methods = {r["method"] for r in rows}
     assert methods == set(M.CLASSICAL + M.SAMPLERS)
     assert len(rows) == 2 * 3 * len(methods)  # samples x yaws x methods
+    calls = {r["method"]: float(r["model_calls"]) for r in rows}
+    assert calls["mcg_ddim"] == 10 and calls["score_sde"] == 20 and calls["mean"] == 0
     for r in rows:  # observed texels are pasted back: they score the unwrap's ceiling
         assert 0.0 < float(r["observed_share"]) < 1.0
         assert float(r["psnr"]) > 5.0
