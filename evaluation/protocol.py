@@ -148,17 +148,17 @@ def _camera(yaw: float, pitch: float, target: np.ndarray, cfg: ProtocolConfig, s
 
 
 def read_manifest(dataset: Path) -> dict:
+    """The dataset's ``manifest.json``; an error with the command that builds it when missing."""
     path = Path(dataset) / "manifest.json"
     if not path.is_file():
         raise ProtocolError(
             f"{path}: no manifest.json; build the dataset first (make demo, or python -m "
             "datagen.render_uv --envmaps envmaps/ --out data/default)"
         )
-    try:
-        manifest = json.loads(path.read_text())
-    except json.JSONDecodeError as err:
-        raise ProtocolError(f"{path}: not valid JSON ({err})") from None
-    if not isinstance(manifest, dict) or "samples" not in manifest:
+    from relightify.data import read_manifest as read_json_object
+
+    manifest = read_json_object(dataset)  # DataError naming the file: not JSON, not an object
+    if "samples" not in manifest:
         raise ProtocolError(f"{path}: not a dataset manifest (no 'samples')")
     return manifest
 
