@@ -14,7 +14,7 @@ import csv
 import hashlib
 import json
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +30,7 @@ from evaluation.protocol import (
     choose_samples,
     read_manifest,
 )
-from uvmaps.conventions import MAP_CHANNELS
+from uvmaps.conventions import MAP_CHANNELS, from_network
 from uvmaps.image_io import atomic_path
 
 __all__ = [
@@ -122,7 +122,6 @@ class Row:
     ssim_normals: float
     model_calls: float  # per completion: the batch's calls (each call denoises all of it)
     seconds: float  # per completion: the batch's sampling time over its size
-    extra: dict = field(default_factory=dict)
 
 
 def _key(value) -> str:
@@ -162,7 +161,7 @@ class Evaluation:
         step = 64
         for start in range(0, len(train), step):
             maps, _ = train.batch(range(start, min(start + step, len(train))))
-            mean += ((maps + 1.0) * 0.5).sum(0)
+            mean += from_network(maps).sum(0)
         mean_maps = (mean / len(train)).permute(1, 2, 0).numpy().astype(np.float32)
         from datagen.face_model import FaceModel
 
@@ -283,7 +282,7 @@ def evaluate(cfg: EvalConfig, extra_methods=None, examples: list | None = None) 
 
 
 def write_metrics(rows: list[Row], path: Path) -> None:
-    names = [f for f in Row.__dataclass_fields__ if f != "extra"]
+    names = list(Row.__dataclass_fields__)
     with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(names)
