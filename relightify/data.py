@@ -8,6 +8,11 @@ in [-1, 1] (``x * 2 - 1``), resized to the preset's ``res`` by area averaging (a
 mean when ``H`` is a multiple of ``res``; normals are then no longer exactly unit length, as in
 any filtered normal map). The face mask is resized the same way and thresholded at 1/2.
 
+Mirror augmentation (``mirror_maps``, ``PackedSplit.batch(..., mirror=flags)``): the UV layout
+is left-right symmetric, so a sample's maps with the column axis reversed (u -> 1 - u) and the
+normals' tangent-space x negated (n_x -> -n_x, i.e. x01 -> 1 - x01 in model space) are a sample
+of the same distribution, its lighting mirrored with it. The face mask flips with the maps.
+
 Opening a split checks what it reads and raises ``DataError`` naming the file: a
 ``manifest.json`` that is not a JSON object, a packed array that is missing, truncated (shorter
 than its ``.npy`` header says) or not an array, and maps with NaN, infinite or out-of-range
@@ -26,8 +31,12 @@ import torch
 import torch.nn.functional as F
 
 from uvmaps.conventions import (
+    MAP_CHANNELS,
     NUM_CHANNELS,
+    PACKED_CHANNELS,
     channel_mismatches,
+    decode_normals,
+    encode_normals,
     from_network,
     to_network,
 )
@@ -37,6 +46,7 @@ __all__ = [
     "PackedSplit",
     "check_model_space",
     "manifest_sha256",
+    "mirror_maps",
     "read_manifest",
     "resize_maps",
     "to_unit",
@@ -94,11 +104,43 @@ def to_unit(x: torch.Tensor) -> torch.Tensor:
     return from_network(x).clamp(0.0, 1.0)
 
 
+# The normals' tangent-space x component (the one a left-right mirror negates).
+_NORMAL_X = PACKED_CHANNELS.index("N_x01")
+if not MAP_CHANNELS["normals"][0] <= _NORMAL_X < MAP_CHANNELS["normals"][1]:
+    raise ImportError("uvmaps.conventions: N_x01 is not a channel of the normals")
+
+
+def mirror_maps(
+    maps: torch.Tensor, face: torch.Tensor, flip: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Left-right mirror of the samples where ``flip`` (B,) bool is set: maps (B, 10, H, W) in
+    model space [0, 1] get their column axis reversed (u -> 1 - u) and the normals' x
+    component negated (``decode_normals`` / ``encode_normals``: x01 -> 1 - x01, exact for
+    float16 data); the face mask (B, ..., W) is reversed along its columns too. Other samples
+    are returned unchanged (bit for bit)."""
+    flip = torch.as_tensor(flip, dtype=torch.bool)
+    if flip.shape != (maps.shape[0],):
+        raise ValueError(f"flip must be ({maps.shape[0]},) bool, got {tuple(flip.shape)}")
+    if not bool(flip.any()):
+        return maps, face
+    mirrored = maps.flip(-1)
+    nx = slice(_NORMAL_X, _NORMAL_X + 1)
+    mirrored = torch.cat(
+        [mirrored[:, :_NORMAL_X], encode_normals(-decode_normals(mirrored[:, nx])),
+         mirrored[:, _NORMAL_X + 1 :]], 1,
+    )  # fmt: skip
+    sel = flip.view(-1, *([1] * (maps.ndim - 1)))
+    out_maps = torch.where(sel, mirrored, maps)
+    out_face = torch.where(flip.view(-1, *([1] * (face.ndim - 1))), face.flip(-1), face)
+    return out_maps, out_face
+
+
 class PackedSplit:
     """One split of a dataset's packed arrays, memory-mapped, served in network space.
 
-    ``batch(indices)`` -> (maps (B, 10, res, res) float32 in [-1, 1], face_mask (B, 1, res,
-    res) float32 in {0, 1}), in the order of ``indices`` (positions in ``ids``).
+    ``batch(indices, mirror=None)`` -> (maps (B, 10, res, res) float32 in [-1, 1], face_mask
+    (B, 1, res, res) float32 in {0, 1}), in the order of ``indices`` (positions in ``ids``);
+    ``mirror`` (B,) bool mirrors those samples (``mirror_maps``, before resizing).
     """
 
     def __init__(self, root: str | Path, split: str, res: int) -> None:
@@ -141,7 +183,7 @@ class PackedSplit:
     def __len__(self) -> int:
         return len(self.ids)
 
-    def batch(self, indices) -> tuple[torch.Tensor, torch.Tensor]:
+    def batch(self, indices, mirror=None) -> tuple[torch.Tensor, torch.Tensor]:
         idx = np.asarray(indices, dtype=np.int64)
         order = np.argsort(idx, kind="stable")  # sorted reads are faster on a memory map
         data = np.empty((len(idx), *self.data.shape[1:]), np.float32)
@@ -149,8 +191,11 @@ class PackedSplit:
         data[order] = self.data[idx[order]]
         mask[order] = self.face_mask[idx[order]]
         maps = torch.from_numpy(data).permute(0, 3, 1, 2)
+        mask_t = torch.from_numpy(mask)[:, None]
+        if mirror is not None:
+            maps, mask_t = mirror_maps(maps, mask_t, torch.as_tensor(np.asarray(mirror, bool)))
         maps = to_network(resize_maps(maps, self.res))
-        face = (resize_maps(torch.from_numpy(mask)[:, None], self.res) >= 0.5).float()
+        face = (resize_maps(mask_t, self.res) >= 0.5).float()
         return maps.contiguous(), face
 
 

@@ -56,6 +56,9 @@ def resolve(cfg: AutoencoderTrainConfig | DiffusionTrainConfig):
             )
     if cfg.lr <= 0:
         raise ValueError(f"--lr must be positive, got {cfg.lr}")
+    if not 0.0 <= cfg.mirror_augment <= 1.0:
+        raise ValueError(f"--mirror-augment must be a probability in [0, 1], got "
+                         f"{cfg.mirror_augment}")  # fmt: skip
     if cfg.threads is not None and cfg.threads < 1:
         raise ValueError(f"--threads must be positive, got {cfg.threads}")
     check_device(cfg.device)

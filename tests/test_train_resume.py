@@ -3,6 +3,7 @@ and ends with the weights of a run never interrupted (same seed, same settings).
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -20,6 +21,7 @@ from tests.train_helpers import (
     ae_cfg,
     cli_args,
     diff_cfg,
+    extra_cli_args,
     step_of,
     train_state,
     write_packed_dataset,
@@ -35,7 +37,7 @@ def _run_and_kill(cfg, after_step: int) -> int:
     """Start ``cfg`` as a subprocess, SIGKILL it as soon as a checkpoint of ``after_step`` or
     later exists; returns the step of the checkpoint it left."""
     state = cfg.out / "train_state.safetensors"
-    cmd = [sys.executable, "-m", "relightify.train", *cli_args(cfg)]
+    cmd = [sys.executable, "-m", "relightify.train", *cli_args(cfg), *extra_cli_args(cfg)]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 120
@@ -66,12 +68,23 @@ def _check_resume(make_cfg, tmp_path: Path) -> None:
     if best[1].is_file():  # the diffusion stage keeps its best model, and remembers it
         a, b = (load_file(str(p)) for p in best)
         assert all(torch.equal(a[k], b[k]) for k in b)
+    best_json = [tmp_path / d / "autoencoders_best.json" for d in ("killed", "straight")]
+    if best_json[1].is_file():  # each map's best autoencoder weights, and their steps
+        assert json.loads(best_json[0].read_text()) == json.loads(best_json[1].read_text())
+        a, b = (load_file(str(p.parent / "autoencoders.safetensors")) for p in best_json)
+        assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in b)
     log = (tmp_path / "killed" / "log.csv").read_text().splitlines()[1:]
     assert [int(r.split(",")[0]) for r in log] == list(range(2, total + 1, 2))
 
 
 def test_autoencoders_resume_after_sigkill(dataset, tmp_path):
     _check_resume(lambda out: ae_cfg(dataset, out, steps=16, checkpoint_every=4), tmp_path)
+
+
+def test_autoencoders_with_mirror_and_best_per_map_resume_after_sigkill(dataset, tmp_path):
+    make = lambda out: ae_cfg(dataset, out, steps=16, checkpoint_every=4, lr=0.02,  # noqa: E731
+                              mirror_augment=0.5, keep_best_autoencoders=True)  # fmt: skip
+    _check_resume(make, tmp_path)
 
 
 def test_diffusion_resumes_after_sigkill(dataset, tmp_path):

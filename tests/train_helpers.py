@@ -89,3 +89,14 @@ def step_of(path: Path) -> int:
     """The step a checkpoint file was written at."""
     with safe_open(str(path), "pt") as f:
         return json.loads(f.metadata()[META_KEY])["step"]
+
+
+def extra_cli_args(cfg) -> list[str]:
+    """The arguments beside ``cli_args`` for the settings of ``cfg`` these tests may also set:
+    the learning rate, and the optional training features (issue 12) it turns on."""
+    args = [] if cfg.lr is None else ["--lr", str(cfg.lr)]
+    if cfg.mirror_augment:
+        args += ["--mirror-augment", str(cfg.mirror_augment)]
+    if getattr(cfg, "keep_best_autoencoders", False):
+        args += ["--keep-best-autoencoders"]
+    return args

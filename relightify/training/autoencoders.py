@@ -20,6 +20,17 @@ weights are validated on the val split (PSNR and SSIM per map over the face regi
 their latent statistics measured on the whole training split: mean and std of the posterior means,
 and the scale factor 1 / std stored with them.
 
+Best weights per map (``keep_best_autoencoders``, off by default): the four autoencoders peak at
+different steps (README, "Training the latent diffusion model"), so with the flag the stage's
+final ``autoencoders.safetensors`` (the file the diffusion stage reads) holds, for each map, the
+EMA weights of its highest val PSNR over the run, with that step's latent statistics and val
+figures; its metadata (``best_steps``) and ``autoencoders_best.json`` beside it say which step
+each map's weights come from, and the current EMA weights go to
+``autoencoders_last.safetensors`` at every checkpoint. The best values and steps are kept in the
+train state (as the diffusion stage's ``model_best``), so the choice survives a kill and resume.
+Mirror augmentation (``mirror_augment``, off by default): ``relightify.data.mirror_maps`` on the
+training batches, per sample with that probability (``relightify.training.loop.mirror_flags``).
+
 KL weight: LDM's 1e-6 and 1e-4 gave the same texture autoencoder on the compact preset
 (measured: README, "Training the latent diffusion model"): at these weights the KL term is far
 below the reconstruction terms either way. 1e-4 is the default, the larger of two equally good
@@ -30,6 +41,7 @@ checkpoint (``val.csv``) and divided out by its scale factor.
 from __future__ import annotations
 
 import copy
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -37,15 +49,23 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from relightify.checkpoint import CheckpointError
 from relightify.data import PackedSplit, to_unit
 from relightify.image_metrics import masked_mean, psnr, ssim_map
 from relightify.model import Autoencoders
 from relightify.networks import PatchDiscriminator
 from relightify.presets import get_preset
-from relightify.training.loop import TrainCommon, batch_indices, step_generator
+from relightify.training.loop import (
+    TrainCommon,
+    batch_indices,
+    improves,
+    mirror_flags,
+    step_generator,
+)
 from relightify.training.runtime import Runtime
 from relightify.training.state import TrainState
 from uvmaps.conventions import MAP_CHANNELS, MAP_NAMES
+from uvmaps.image_io import atomic_path
 
 __all__ = [
     "AutoencoderStage",
@@ -57,6 +77,11 @@ __all__ = [
 ]
 
 _NOISE_STREAM = 1
+FINAL_FILE, LAST_FILE, BEST_JSON = (
+    "autoencoders.safetensors",
+    "autoencoders_last.safetensors",
+    "autoencoders_best.json",
+)
 
 
 @dataclass
@@ -82,6 +107,10 @@ class AutoencoderTrainConfig(TrainCommon):
     are lit by other maps). 0 turns it off."""
     stats_batch: int = 32
     """Batch size of validation and latent statistics (no effect on training)."""
+    keep_best_autoencoders: bool = False
+    """Write, as autoencoders.safetensors, each map's EMA weights of its best val PSNR over the
+    run (steps in its metadata and autoencoders_best.json); the current EMA weights then go to
+    autoencoders_last.safetensors. Off: autoencoders.safetensors holds the last EMA weights."""
 
 
 def augment_texture(maps: torch.Tensor, gains: torch.Tensor) -> torch.Tensor:
@@ -197,7 +226,11 @@ class AutoencoderStage:
         }  # fmt: skip
         self.state = TrainState(modules, optimizers, emas)
         self.base_lrs = dict.fromkeys(optimizers, cfg.lr)
-        self.model_file, self.best_metric = "autoencoders.safetensors", None
+        self.best_metric = None
+        self.model_file = LAST_FILE if cfg.keep_best_autoencoders else FINAL_FILE
+        # the loop calls keep_best after each checkpoint (see _keep_best_per_map)
+        self.keep_best = self._keep_best_per_map if cfg.keep_best_autoencoders else None
+        self._last: tuple[Autoencoders, dict, dict] | None = None
         self.loss_columns = ["loss"] + [f"l1_{n}" for n in MAP_NAMES] + [f"kl_{n}" for n in
                                                                          MAP_NAMES]  # fmt: skip
 
@@ -209,12 +242,22 @@ class AutoencoderStage:
         gains = torch.empty(batch, 3, 1, 1).uniform_(-a, a, generator=gen).exp()
         return eps, gains
 
-    def train_step(self, step: int) -> dict[str, float]:
+    def train_batch(self, step: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """This process's part of step's training batch (B, 10, res, res) in [-1, 1] on the
+        device, mirrored where ``mirror_flags`` says, with its face masks (B, 1, res, res)."""
         cfg, rt = self.cfg, self.rt
         idx = batch_indices(cfg.seed, step, len(self.train), cfg.batch_size)
         part = rt.local_slice(cfg.batch_size)
-        maps, _ = self.train.batch(idx[part])
-        maps = maps.to(rt.device)
+        flip = None
+        if cfg.mirror_augment > 0:
+            flip = mirror_flags(cfg.seed, step, cfg.batch_size, cfg.mirror_augment)[part]
+        maps, face = self.train.batch(idx[part], mirror=flip)
+        return maps.to(rt.device), face.to(rt.device)
+
+    def train_step(self, step: int) -> dict[str, float]:
+        cfg, rt = self.cfg, self.rt
+        part = rt.local_slice(cfg.batch_size)
+        maps, _ = self.train_batch(step)
         eps, gains = self._draws(step, cfg.batch_size)
         eps = eps[part].to(rt.device)
         maps = augment_texture(maps, gains[part].to(rt.device))
@@ -285,4 +328,54 @@ class AutoencoderStage:
             {**meta, "manifest_sha256": self.manifest_sha256, "latent_stats": stats,
              "val": val, "weights": "ema"},
         )  # fmt: skip
+        if self.keep_best is not None:
+            self._last = (aes, stats, val)
         return figures
+
+    def _keep_best_per_map(self, step: int, meta: dict, val: dict, best: dict) -> None:
+        """After ``checkpoint``: each map whose val PSNR beats its best so far (the records in
+        ``best["autoencoders"]``, which the loop saves in the train state) takes this step's
+        EMA weights; the others keep theirs from the previous final file. Rewrites the final
+        file and its JSON only when some map improved. Re-running a checkpoint that a kill cut
+        short gives the same file (the same maps improve, the others are read back)."""
+        if self._last is None:
+            raise RuntimeError("_keep_best_per_map before checkpoint")
+        aes, stats, ae_val = self._last
+        self._last = None
+        records = best.setdefault("autoencoders", {})
+        improved = {
+            n
+            for n in MAP_NAMES
+            if improves(records.setdefault(n, {}), val[f"psnr_{n}"], step, True)
+        }
+        if not improved:
+            return
+        final = self.cfg.out / FINAL_FILE
+        kept = [n for n in MAP_NAMES if n not in improved and "step" in records[n]]
+        prev = prev_meta = None
+        if kept:
+            if not final.is_file():
+                raise CheckpointError(f"{final}: missing, but the train state's best weights "
+                                      f"of {kept} are in it")  # fmt: skip
+            prev, prev_meta = Autoencoders.from_checkpoint(final)
+        nets, latent_stats, figures = {}, {}, {}
+        for n in MAP_NAMES:
+            from_prev = n in kept
+            nets[n] = prev.nets[n] if from_prev else aes.nets[n]
+            latent_stats[n] = prev_meta["latent_stats"][n] if from_prev else stats[n]
+            source = prev_meta["val"] if from_prev else ae_val
+            figures.update({k: source[k] for k in source if k.endswith(f"_{n}")})
+        chosen = {n: {"step": records[n].get("step"), "psnr": records[n].get("value")}
+                  for n in MAP_NAMES}  # fmt: skip
+        out = Autoencoders(nets, aes.arch, aes.res,
+                           {n: latent_stats[n]["scale_factor"] for n in MAP_NAMES})  # fmt: skip
+        out.save(
+            final,
+            {**meta, "manifest_sha256": self.manifest_sha256, "latent_stats": latent_stats,
+             "val": figures, "weights": "ema_best_val_psnr_per_map",
+             "best_steps": {n: chosen[n]["step"] for n in MAP_NAMES}},
+        )  # fmt: skip
+        record = {"file": FINAL_FILE, "weights": "EMA weights of each map's highest val PSNR",
+                  "written_at_step": step, "maps": chosen}  # fmt: skip
+        with atomic_path(self.cfg.out / BEST_JSON) as tmp:
+            tmp.write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")

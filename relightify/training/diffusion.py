@@ -9,7 +9,10 @@ from the UNet's output as ``unet_output`` says (``relightify.model.eps_from_outp
 default "eps_skip" adds the linear guess sqrt(1 - alpha_bar_t) z_t). t and eps of step s are
 drawn from (seed, s) for the whole global batch, so that any split over processes sees the
 same draws. The validation loss is the same MSE on the val split's latents with draws fixed
-once (``val_draws`` per sample), so that checkpoints compare on equal terms.
+once (``val_draws`` per sample), so that checkpoints compare on equal terms. With
+``mirror_augment`` the mirrored training split (``relightify.data.mirror_maps``) is encoded
+once too, and each training sample's z_0 is its mirror's latents with that probability
+(``relightify.training.loop.mirror_flags``); validation is never mirrored.
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ from relightify.model import Autoencoders, LatentModel, eps_from_output
 from relightify.networks import build_unet, unet_kwargs
 from relightify.presets import get_preset
 from relightify.schedule import NoiseSchedule, linear_schedule
-from relightify.training.loop import TrainCommon, batch_indices, step_generator
+from relightify.training.loop import TrainCommon, batch_indices, mirror_flags, step_generator
 from relightify.training.runtime import Runtime
 from relightify.training.state import TrainState
 
@@ -64,11 +67,15 @@ class DiffusionTrainConfig(TrainCommon):
 
 
 @torch.no_grad()
-def encode_split(autoencoders: Autoencoders, split: PackedSplit, batch: int, device):
-    """Scaled latents of a whole split: (N, 12, h, w) float32 on ``device``."""
+def encode_split(
+    autoencoders: Autoencoders, split: PackedSplit, batch: int, device, mirror: bool = False
+):
+    """Scaled latents of a whole split: (N, 12, h, w) float32 on ``device`` (of its mirrored
+    maps when ``mirror``)."""
     out = []
     for start in range(0, len(split), batch):
-        maps, _ = split.batch(range(start, min(start + batch, len(split))))
+        idx = range(start, min(start + batch, len(split)))
+        maps, _ = split.batch(idx, mirror=[True] * len(idx) if mirror else None)
         out.append(autoencoders.encode(maps.to(device)))
     return torch.cat(out)
 
@@ -120,8 +127,12 @@ class DiffusionStage:
                               "beta_end": preset.schedule.beta_end}  # fmt: skip
         self.schedule = linear_schedule(**self.schedule_spec)
         b = cfg.stats_batch
-        self.z_train = encode_split(self.autoencoders, PackedSplit(cfg.data, "train", preset.res),
-                                    b, rt.device)  # fmt: skip
+        train_split = PackedSplit(cfg.data, "train", preset.res)
+        self.z_train = encode_split(self.autoencoders, train_split, b, rt.device)
+        self.z_train_mirror = None
+        if cfg.mirror_augment > 0:
+            self.z_train_mirror = encode_split(self.autoencoders, train_split, b, rt.device,
+                                               mirror=True)  # fmt: skip
         self.z_val = encode_split(self.autoencoders, PackedSplit(cfg.data, "val", preset.res), b,
                                   rt.device)  # fmt: skip
         shape = self.autoencoders.latent_shape
@@ -145,7 +156,11 @@ class DiffusionStage:
         part = rt.local_slice(cfg.batch_size)
         gen = step_generator(cfg.seed, _NOISE_STREAM, step)
         t, eps = _draws(gen, cfg.batch_size, self.z_train.shape[1:], self.schedule.num_steps)
-        z0 = self.z_train[torch.as_tensor(idx[part], device=rt.device)]
+        rows = torch.as_tensor(idx[part], device=rt.device)
+        z0 = self.z_train[rows]
+        if self.z_train_mirror is not None:
+            flip = mirror_flags(cfg.seed, step, cfg.batch_size, cfg.mirror_augment)[part]
+            z0 = torch.where(flip.to(rt.device).view(-1, 1, 1, 1), self.z_train_mirror[rows], z0)
         with rt.autocast():
             loss = diffusion_loss(self.wrapped, self.schedule, z0, t[part].to(rt.device),
                                   eps[part].to(rt.device), cfg.unet_output)  # fmt: skip

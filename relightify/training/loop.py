@@ -6,10 +6,13 @@ networks and one training step; the loop owns everything around it. Every ``chec
 steps (and at the end) the main process writes the stage's model file with its validation
 figures, then ``log.csv``, ``loss.png``, ``val.csv`` and ``train_state.safetensors`` (what a
 restart continues from); a stage that names a ``best_metric`` also keeps the model of its
-lowest value so far (``model_best.safetensors`` for the diffusion stage). A run killed at any
-moment and started again with the same command continues from its last checkpoint and ends
-with the same weights as a run never interrupted: every random draw of step s is seeded by
-(seed, s), the data order by (seed, epoch), and the learning rate is a function of s.
+lowest value so far (``model_best.safetensors`` for the diffusion stage), and a stage with a
+``keep_best`` method keeps best models of its own (the autoencoder stage's best weights per
+map, ``--keep-best-autoencoders``); either way the best values and their steps are remembered
+in the train state. A run killed at any moment and started again with the same command
+continues from its last checkpoint and ends with the same weights as a run never interrupted:
+every random draw of step s is seeded by (seed, s) (the mirror augmentation's flags too,
+``mirror_flags``), the data order by (seed, epoch), and the learning rate is a function of s.
 """
 
 from __future__ import annotations
@@ -39,7 +42,9 @@ __all__ = [
     "TrainCommon",
     "batch_indices",
     "best_file",
+    "improves",
     "lr_factor",
+    "mirror_flags",
     "run_loop",
     "step_generator",
 ]
@@ -47,6 +52,11 @@ __all__ = [
 STATE_FILE = "train_state.safetensors"
 # Settings that may differ when a run is resumed (they do not change what is computed).
 RUN_ONLY_FIELDS = ("progress", "threads")
+# Settings added after the shipped checkpoint (checkpoints/compact_default) was trained, with
+# their defaults: left out of config.json and of every checkpoint's metadata while at their
+# default, so that the recorded commands rebuild the same bytes and older runs resume.
+OMIT_AT_DEFAULT: dict[str, object] = {"mirror_augment": 0.0, "keep_best_autoencoders": False}
+MIRROR_STREAM = 4
 
 
 @dataclass
@@ -86,6 +96,11 @@ class TrainCommon:
     torchrun)."""
     progress: bool = True
     """Show a progress bar (loss, iterations per second)."""
+    mirror_augment: float = 0.0
+    """Probability per training sample of a left-right mirror of its maps (columns reversed,
+    normals' x negated, face mask flipped: ``relightify.data.mirror_maps``), drawn from (seed,
+    step); never on validation. The diffusion stage encodes the mirrored training split once
+    too. 0 turns it off."""
 
 
 class ConfigMismatchError(ValueError):
@@ -120,7 +135,11 @@ def best_file(model_file: str) -> str:
 
 
 def config_dict(cfg) -> dict:
-    return json.loads(json.dumps(dataclasses.asdict(cfg), default=str))
+    """The resolved config as JSON values, without the ``OMIT_AT_DEFAULT`` settings that are
+    at their default."""
+    d = dataclasses.asdict(cfg)
+    d = {k: v for k, v in d.items() if not (k in OMIT_AT_DEFAULT and v == OMIT_AT_DEFAULT[k])}
+    return json.loads(json.dumps(d, default=str))
 
 
 def lr_factor(step: int, total: int, warmup: int, min_ratio: float) -> float:
@@ -145,6 +164,27 @@ def step_generator(seed: int, stream: int, step: int) -> torch.Generator:
     """A CPU generator for the random draws of one step (the same on every process)."""
     state = np.random.SeedSequence([seed, stream, step]).generate_state(2, np.uint64)
     return torch.Generator().manual_seed(int(state[0] >> np.uint64(1)))
+
+
+def mirror_flags(seed: int, step: int, batch: int, p: float) -> torch.Tensor:
+    """(batch,) bool: which samples of ``step``'s global batch are mirrored, each with
+    probability ``p`` (all for p = 1, none for p = 0), from (seed, step)."""
+    if p <= 0.0:
+        return torch.zeros(batch, dtype=torch.bool)
+    return torch.rand(batch, generator=step_generator(seed, MIRROR_STREAM, step)) < p
+
+
+def improves(record: dict, value: float, step: int, higher_is_better: bool = False) -> bool:
+    """Whether ``value`` beats the best so far, ``record`` (``{"value", "step"}``, empty for
+    none yet); if so ``record`` becomes (value, step). The comparison is strict: the earliest
+    of equal values is kept."""
+    if "value" in record and math.isfinite(record["value"]):
+        better = value > record["value"] if higher_is_better else value < record["value"]
+    else:
+        better = math.isfinite(value)
+    if better:
+        record.update(value=float(value), step=int(step))
+    return better
 
 
 def _check_resume(out: Path, resolved: dict) -> None:
@@ -221,11 +261,13 @@ def _checkpoint(stage, out, step, resolved, train_s, wall_s, log, val_log, best)
     back to, nor than the best model it remembers."""
     meta = {"config": resolved, "step": step, "train_seconds": train_s, "wall_seconds": wall_s}
     val = stage.checkpoint(step, meta)
-    if stage.best_metric is not None and val[stage.best_metric] < best["value"]:
-        best.update(value=val[stage.best_metric], step=step)
+    if stage.best_metric is not None and improves(best, val[stage.best_metric], step):
         model = out / stage.model_file
         with atomic_path(out / best_file(stage.model_file)) as tmp:
             shutil.copyfile(model, tmp)
+    keep_best = getattr(stage, "keep_best", None)
+    if keep_best is not None:  # writes its best models (atomically) and records them in best
+        keep_best(step, meta, val, best)
     meta["best"] = dict(best)
     val_log.append({"step": step, **val})
     val_log.write()
