@@ -17,7 +17,7 @@ Opening a split checks what it reads and raises ``DataError`` naming the file: a
 ``manifest.json`` that is not a JSON object, a packed array that is missing, truncated (shorter
 than its ``.npy`` header says) or not an array, and maps with NaN, infinite or out-of-range
 (outside [0, 1]) values, counted in chunks of about 32 MB over the memory map (float16 on
-its bits: 0.04 s for 65 million values in the page cache on this machine).
+its bits, so that the check costs little beside a training run).
 """
 
 from __future__ import annotations
