@@ -31,9 +31,11 @@ from relightify.inpaint.constraint import Constraint
 from relightify.inpaint.latent_constraint import encode_partial, paste_observed
 from uvmaps.conventions import from_network
 
-__all__ = ["Completion", "complete", "default_params", "sample_prior"]
+__all__ = ["DEFAULT_ALGORITHM", "Completion", "complete", "default_params", "sample_prior"]
 
 DEFAULT_ALGORITHM = "mcg_ddim"
+"""The completion algorithm by default (README, "Evaluation": best diffuse albedo, best texture
+at +-30 and +-90 degrees of yaw, a fifth of MCG's cost)."""
 
 
 @dataclass

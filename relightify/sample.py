@@ -31,7 +31,7 @@ from typing import Literal
 import numpy as np
 import torch
 
-from relightify.complete import complete, default_params, sample_prior
+from relightify.complete import DEFAULT_ALGORITHM, complete, default_params, sample_prior
 from relightify.inpaint import INPAINTING, UNCONDITIONAL, algorithm
 from uvmaps.cli import cli_main
 from uvmaps.conventions import from_network
@@ -67,7 +67,8 @@ class SampleConfig:
     unconditional: int = 0
     """N > 0: write N samples of the prior instead of a completion."""
     algorithm: Algorithm | None = None
-    """Sampler; default mcg for a completion, ddpm for the prior."""
+    """Sampler; default mcg_ddim for a completion (see README, "Evaluation"), ddpm for the
+    prior."""
     steps: int | None = None
     """Reverse steps; default: the algorithm's (T, or 200 for ddim and mcg_ddim)."""
     step_size: float | None = None
@@ -112,7 +113,7 @@ def _check_config(cfg: SampleConfig) -> str:
         raise ValueError("--unconditional samples the prior; it takes no --partial/--known-mask")
     if not cfg.unconditional and (cfg.partial is None or cfg.known_mask is None):
         raise ValueError("give --partial and --known-mask (a completion) or --unconditional N")
-    name = cfg.algorithm or ("ddpm" if cfg.unconditional else "mcg")
+    name = cfg.algorithm or ("ddpm" if cfg.unconditional else DEFAULT_ALGORITHM)
     algorithm(name)  # a clear error for a name the command line did not check
     if not cfg.unconditional and name in UNCONDITIONAL:
         raise ValueError(

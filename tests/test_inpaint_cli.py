@@ -95,6 +95,12 @@ def test_mask_of_the_wrong_size(inputs, tmp_path, capsys) -> None:
     assert not (tmp_path / "texture.png").exists()
 
 
+def test_default_completion_is_mcg_ddim(inputs, tmp_path) -> None:
+    assert complete(inputs, tmp_path, "--steps", "3") == 0
+    record = json.loads((tmp_path / "config.json").read_text())
+    assert record["algorithm"] == "mcg_ddim" and record["model_calls"] == 3
+
+
 def test_unknown_algorithm(inputs, tmp_path, capsys) -> None:
     with pytest.raises(SystemExit) as exc:
         complete(inputs, tmp_path, "--algorithm", "dps")
