@@ -194,6 +194,15 @@ def render_subject(cfg: RenderUVConfig, index: int, name: str, folders: dict[str
     if not todo:
         return []
     subject, raster, subject_record = make_subject(cfg, index, name, folders)
+    camera = None
+    if cfg.view == "camera":  # one check per subject: every sample shares its mesh
+        camera = (0.0, 0.0, cfg.camera_distance)
+        front = float(subject.mesh.vertices[:, 2].max())
+        if not cfg.camera_distance > front:
+            raise DatasetError(
+                f"--camera-distance {cfg.camera_distance} puts the camera inside the head "
+                f"of {name} (its front reaches z = {front:.3f} m)"
+            )
     baker = None
     written = []
     env_cache: dict[str, tuple[np.ndarray, float]] = {}
@@ -203,15 +212,6 @@ def render_subject(cfg: RenderUVConfig, index: int, name: str, folders: dict[str
             scale = 1.0 / max(mean_radiance(env), 1e-12)
             env_cache[s.envmap] = (env * np.float32(scale), scale)
         env, scale = env_cache[s.envmap]
-        camera = None
-        if cfg.view == "camera":
-            camera = (0.0, 0.0, cfg.camera_distance)
-            front = float(subject.mesh.vertices[:, 2].max())
-            if not cfg.camera_distance > front:
-                raise DatasetError(
-                    f"--camera-distance {cfg.camera_distance} puts the camera inside the head "
-                    f"of {name} (its front reaches z = {front:.3f} m)"
-                )
         settings = BakeSettings(
             spp=cfg.spp, max_depth=cfg.max_depth, view=cfg.view, camera_position=camera,
             seed=s.seed,
