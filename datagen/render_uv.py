@@ -56,7 +56,7 @@ from datagen.dataset.sample import (
 from datagen.subjects import SubjectError
 from envmaps.io import EnvmapError
 from mitsuba_backend import ENV_VARIANT, BackendError
-from uvmaps.image_io import atomic_path
+from uvmaps.image_io import atomic_path, output_folder_problem
 
 __all__ = ["SCHEMA_VERSION", "DatasetError", "RenderUVConfig", "main", "plan_dataset", "run"]
 
@@ -146,18 +146,9 @@ def _check_variant(variant: str) -> None:
 
 
 def _check_out_path(out: Path) -> None:
-    """--out must be a folder, or a path whose nearest existing parent is a writable folder."""
-    if out.exists() and not out.is_dir():
-        raise DatasetError(f"--out {out}: exists and is not a folder")
-    parent = out
-    while not parent.exists():
-        if parent.parent == parent:
-            break
-        parent = parent.parent
-    if not parent.is_dir():
-        raise DatasetError(f"--out {out}: {parent} is not a folder")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise DatasetError(f"--out {out}: cannot write in {parent} (permission denied)")
+    problem = output_folder_problem(out)
+    if problem:
+        raise DatasetError(problem)
 
 
 def _check_camera(cfg: RenderUVConfig, folders: dict[str, Path]) -> None:

@@ -31,7 +31,7 @@ from evaluation.protocol import (
     read_manifest,
 )
 from uvmaps.conventions import MAP_CHANNELS, from_network
-from uvmaps.image_io import atomic_path
+from uvmaps.image_io import atomic_path, output_folder_problem
 
 __all__ = [
     "EvalConfig",
@@ -337,8 +337,9 @@ def draw_examples(path: Path, inputs: ProtocolInputs, shown: dict[str, np.ndarra
 def metrics_rows(cfg: EvalConfig, out: Path, extra_methods=None) -> list[dict]:
     """The rows of ``out/metrics.csv``: computed first (and written with ``config.json`` and
     ``examples.png``, a figure of the first sample) unless ``--from-metrics``."""
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out} is a file, not a folder")
+    problem = output_folder_problem(out)
+    if problem:
+        raise ValueError(problem)
     if not cfg.from_metrics:
         examples: list = []
         rows = evaluate(cfg, extra_methods, examples)

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -36,7 +35,7 @@ from relightify.inpaint import INPAINTING, UNCONDITIONAL, algorithm
 from uvmaps.cli import cli_main
 from uvmaps.conventions import from_network
 from uvmaps.figures import image_grid
-from uvmaps.image_io import ImageFileError, atomic_path, read_png, write_png
+from uvmaps.image_io import ImageFileError, atomic_path, output_folder_problem, read_png, write_png
 
 __all__ = ["MAP_FILES", "SampleConfig", "main", "run"]
 
@@ -124,19 +123,9 @@ def _check_config(cfg: SampleConfig) -> str:
 
 
 def _check_out(out: Path) -> None:
-    """``ValueError`` naming ``--out`` when the folder cannot be made or written: an existing
-    file, a path under a file, or a folder without write permission (nothing is created)."""
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out}: is an existing file, not a folder")
-    existing = out
-    while not existing.exists() and existing != existing.parent:
-        existing = existing.parent
-    if not existing.is_dir():
-        raise ValueError(f"--out {out}: {existing} is a file, so the folder cannot be made")
-    if not os.access(existing, os.W_OK | os.X_OK):
-        what = "the folder" if existing == out else f"{existing}, where it would be made,"
-        raise ValueError(f"--out {out}: {what} is not writable")
+    problem = output_folder_problem(out)
+    if problem:
+        raise ValueError(problem)
 
 
 def _check_device(name: str) -> torch.device:

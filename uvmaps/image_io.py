@@ -18,6 +18,7 @@ import OpenEXR
 __all__ = [
     "ImageFileError",
     "atomic_path",
+    "output_folder_problem",
     "read_exr",
     "read_png",
     "write_exr",
@@ -27,6 +28,23 @@ __all__ = [
 
 class ImageFileError(ValueError):
     """An image that cannot be read or written; the message names the file."""
+
+
+def output_folder_problem(out: str | Path) -> str | None:
+    """Why ``--out`` cannot be made or written as a folder, as one line naming it, or None:
+    an existing file, a path under a file, or a folder without write permission. Creates
+    nothing (commands check this before any work)."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        return f"--out {out}: is an existing file, not a folder"
+    existing = out
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        return f"--out {out}: {existing} is not a folder, so the folder cannot be made"
+    if not os.access(existing, os.W_OK | os.X_OK):
+        return f"--out {out}: cannot write in {existing} (permission denied)"
+    return None
 
 
 _UMASK = os.umask(0)
