@@ -31,6 +31,7 @@ import numpy as np
 import torch
 
 from relightify.complete import DEFAULT_ALGORITHM, complete, default_params, sample_prior
+from relightify.devices import torch_device
 from relightify.inpaint import INPAINTING, UNCONDITIONAL, algorithm
 from uvmaps.cli import cli_main
 from uvmaps.conventions import from_network
@@ -126,32 +127,6 @@ def _check_out(out: Path) -> None:
     problem = output_folder_problem(out)
     if problem:
         raise ValueError(problem)
-
-
-def _check_device(name: str) -> torch.device:
-    """The torch device ``--device`` names, or ``ValueError`` naming the option when it is no
-    device or one this torch cannot use."""
-    try:
-        device = torch.device(name)
-    except (RuntimeError, ValueError, TypeError):
-        raise ValueError(f"--device {name}: not a torch device (e.g. cpu, cuda, cuda:1)") from None
-    if device.type == "cuda":
-        if not torch.cuda.is_available():
-            build = "a CPU-only build" if torch.version.cuda is None else "no GPU visible"
-            raise ValueError(
-                f"--device {name}: CUDA is not available (torch {torch.__version__}, {build})"
-            )
-        if device.index is not None and device.index >= torch.cuda.device_count():
-            raise ValueError(
-                f"--device {name}: there are {torch.cuda.device_count()} CUDA device(s)"
-            )
-        return device
-    try:
-        torch.empty(1, device=device)
-    except (RuntimeError, AssertionError) as err:
-        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise ValueError(f"--device {name}: cannot be used ({first})") from None
-    return device
 
 
 def _check_layout_mask(path: Path) -> None:
@@ -266,7 +241,7 @@ def run(cfg: SampleConfig, model=None) -> dict:
     name = _check_config(cfg)
     params = _params(cfg, name)
     _check_out(cfg.out)
-    device = _check_device(cfg.device)
+    device = torch_device(cfg.device)
     for path in (cfg.partial, cfg.known_mask, cfg.known_normals):
         if path is not None and not Path(path).is_file():
             raise ValueError(f"{path}: no such file")

@@ -16,11 +16,11 @@ from __future__ import annotations
 import dataclasses
 import sys
 
-import torch
 import tyro
 
 from relightify.checkpoint import CheckpointError
 from relightify.data import DataError, manifest_sha256, read_manifest
+from relightify.devices import torch_device
 from relightify.presets import get_preset
 from relightify.training.autoencoders import AutoencoderStage, AutoencoderTrainConfig
 from relightify.training.diffusion import DiffusionStage, DiffusionTrainConfig
@@ -69,11 +69,8 @@ def check_device(device: str) -> None:
     """``ValueError`` naming ``--device`` unless it is auto, cpu, or cuda with CUDA present."""
     if device not in ("auto", "cpu", "cuda"):
         raise ValueError(f"--device {device}: not a device; use auto, cpu or cuda")
-    if device == "cuda" and not torch.cuda.is_available():
-        build = "a CPU-only build" if torch.version.cuda is None else "no GPU visible"
-        raise ValueError(
-            f"--device cuda: CUDA is not available (torch {torch.__version__}, {build})"
-        )
+    if device != "auto":
+        torch_device(device)
 
 
 def train(cfg: AutoencoderTrainConfig | DiffusionTrainConfig) -> dict:
