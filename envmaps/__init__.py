@@ -37,14 +37,30 @@ from uvmaps.conventions import luminance
 DEFAULT_FOLDER = Path(__file__).resolve().parent
 """The folder of the shipped maps (and where user HDRIs may be dropped)."""
 
+FAMILIES = (("sunsky", "sun and sky"), ("overcast", "overcast"), ("studio", "studio"),
+            ("interior", "interior"))  # fmt: skip
+"""(file-name prefix, family) of the shipped maps (``envmaps.generate``'s four kinds)."""
+
+
+def envmap_family(name: str) -> str:
+    """The lighting family of a map from its file name: one of FAMILIES' names, else "other"."""
+    stem = Path(name).stem
+    for prefix, family in FAMILIES:
+        if stem.startswith(prefix):
+            return family
+    return "other"
+
+
 __all__ = [
     "DEFAULT_FOLDER",
     "ENVMAP_SUFFIXES",
+    "FAMILIES",
     "EnvmapError",
     "direction_from_angles",
     "direction_to_pixel",
     "direction_to_uv",
     "directions",
+    "envmap_family",
     "irradiance",
     "list_envmaps",
     "luminance",

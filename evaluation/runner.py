@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from envmaps import envmap_family
 from evaluation import methods as M
 from evaluation.metrics import psnr_region, ssim_region
 from evaluation.protocol import (
@@ -36,23 +37,11 @@ from uvmaps.image_io import atomic_path, output_folder_problem
 __all__ = [
     "EvalConfig",
     "command_main",
-    "envmap_family",
     "evaluate",
     "metrics_rows",
     "read_metrics",
     "write_metrics",
 ]
-
-FAMILIES = (("sunsky", "sun and sky"), ("overcast", "overcast"), ("studio", "studio"),
-            ("interior", "interior"))  # fmt: skip
-
-
-def envmap_family(name: str) -> str:
-    """The family of a shipped environment map from its file name (else "other")."""
-    for prefix, family in FAMILIES:
-        if Path(name).stem.startswith(prefix):
-            return family
-    return "other"
 
 
 @dataclass

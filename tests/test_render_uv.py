@@ -188,3 +188,26 @@ def test_preview_of_the_dataset(reference: Path, tmp_path: Path) -> None:
     out = tmp_path / "preview.png"
     assert preview.main([str(reference), "--n", "3", "--out", str(out)]) == 0
     assert read_png(out).std() > 0.05
+
+
+def test_envmap_split_by_family_holds_out_every_family() -> None:
+    """With the shipped maps, val and test each get maps of all four families, disjoint from
+    train; "random" keeps the rule of earlier datasets (the whole set split at once)."""
+    from datagen.dataset.plan import plan_dataset
+    from envmaps import envmap_family
+
+    names = [p.name for p in list_envmaps(ROOT / "envmaps")]
+    subjects = [f"s{i:02d}" for i in range(20)]
+    plan = plan_dataset(RenderUVConfig(), subjects, names)
+    families = {envmap_family(n) for n in names}
+    assert families == {"sun and sky", "overcast", "studio", "interior"}
+    split = plan.envmap_split
+    for s in ("val", "test"):
+        assert {envmap_family(n) for n in split[s]} == families
+        assert not set(split[s]) & set(split["train"])
+    assert sorted(split["train"] + split["val"] + split["test"]) == sorted(names)
+    old = plan_dataset(RenderUVConfig(split_envmaps="random"), subjects, names).envmap_split
+    assert {envmap_family(n) for n in old["test"]} != families
+    # The split follows the seed, not the listing order.
+    again = plan_dataset(RenderUVConfig(), subjects, names[::-1]).envmap_split
+    assert again == split

@@ -41,6 +41,10 @@ class RenderUVConfig:
     """Probability of histogram skin-tone augmentation of a subject's diffuse albedo."""
     split: tuple[float, float, float] = (0.8, 0.1, 0.1)
     """Train, val and test fractions (of subjects, and of environment maps)."""
+    split_envmaps: Literal["family", "random"] = "family"
+    """How maps are split: "family" holds out maps of every lighting family (sun and sky,
+    overcast, studio, interior: ``envmaps.envmap_family``) for val and test, the fractions taken
+    per family; "random" splits the whole set at once (the rule of datasets made before)."""
     exposure_ev: tuple[float, float] = (-1.0, 1.0)
     """Range of the random exposure in stops, applied to each map after normalising it to
     mean radiance 1."""

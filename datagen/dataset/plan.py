@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from datagen.dataset.config import RenderUVConfig
+from envmaps import envmap_family
 from envmaps.latlong import sample_exposure, sample_rotation
 
 __all__ = ["SPLITS", "Plan", "SamplePlan", "plan_dataset", "rng"]
@@ -69,11 +70,37 @@ def _assign(names: list[str], fractions, rng: np.random.Generator) -> dict[str, 
     return out
 
 
+def _assign_by_family(names: list[str], fractions, rng: np.random.Generator) -> dict:
+    """``_assign`` within each lighting family (sorted by family, one generator), so that val
+    and test get maps of every family with at least three maps (a family of two gives one to
+    train and one to test; a family of one stays in train). When that leaves val or test
+    without maps (a small set of unlike maps), the whole set is split at once, as ``_assign``."""
+    out = {split: [] for split in SPLITS}
+    families: dict[str, list[str]] = {}
+    for name in sorted(names):
+        families.setdefault(envmap_family(name), []).append(name)
+    for family in sorted(families):
+        members = families[family]
+        if len(members) == 2:
+            order = [members[i] for i in rng.permutation(2)]
+            part = {"train": order[:1], "val": [], "test": order[1:] if fractions[2] > 0 else []}
+            if not part["test"]:
+                part["train"] = members
+        else:
+            part = _assign(members, fractions, rng)
+        for split in SPLITS:
+            out[split] += part[split]
+    if any(f > 0 and not out[s] for s, f in zip(SPLITS, fractions, strict=True)):
+        return _assign(names, fractions, rng)
+    return {split: sorted(v) for split, v in out.items()}
+
+
 def plan_dataset(cfg: RenderUVConfig, subjects: list[str], envmaps: list[str]) -> Plan:
     """Splits and every sample's envmap, rotation, exposure and seed: a pure function."""
     by_split = _assign(subjects, cfg.split, rng(cfg.seed, SPLIT_SUBJECTS))
     subject_split = {s: split for split, names in by_split.items() for s in names}
-    env_split = _assign(envmaps, cfg.split, rng(cfg.seed, SPLIT_ENVMAPS))
+    assign = _assign_by_family if cfg.split_envmaps == "family" else _assign
+    env_split = assign(envmaps, cfg.split, rng(cfg.seed, SPLIT_ENVMAPS))
     shared = any(by_split[s] and not env_split[s] for s in SPLITS)
     if shared:  # too few maps to keep the splits' lighting apart: all splits share all maps
         env_split = {s: sorted(envmaps) for s in SPLITS}
