@@ -65,7 +65,8 @@ class ReflectanceParams:
     melanin, haemoglobin: base epidermal melanin and dermal blood volume fractions.
     blotch, red_blotch: std of the log-melanin / log-haemoglobin low-frequency noise.
     lip_redness, cheek_redness: haemoglobin multipliers on lips and cheeks (>= 1).
-    lip_melanin: melanin multiplier on the lips; eye_darkening: around the eyes (>= 1).
+    lip_melanin: melanin multiplier on the lips, away from 1 (lighter or darker lips than the
+    skin, so that they show at every tone); eye_darkening: around the eyes (>= 1).
     hair_rgb: linear hair albedo for brows and stubble; brow_density in [0, 1].
     stubble: beard density in [0, 1] (0 = clean-shaven or no beard).
     freckles, moles: spot counts. specular: base As; oiliness: T-zone As multiplier.
@@ -105,6 +106,9 @@ class Reflectance:
     normals: (H, W, 3) float32 unit tangent-space normals, OpenGL (+Y up the texture), z > 0.
     melanin, haemoglobin: the subject's base fractions; ita: ITA (degrees) of diffuse_albedo
     measured over the skin region (face without lips, brows, eyes).
+    hair_cover: (H, W) float32 in [0, 1], the fraction of each texel's diffuse albedo that is
+    hair (brows, stubble) composited over the skin, for re-toning the skin only
+    (:func:`datagen.skin_tone.match_skin_tone`).
     """
 
     diffuse_albedo: np.ndarray
@@ -114,6 +118,7 @@ class Reflectance:
     haemoglobin: float
     ita: float
     params: ReflectanceParams
+    hair_cover: np.ndarray | None = None
 
 
 def _as_generator(rng: np.random.Generator | int | None) -> np.random.Generator:
@@ -144,16 +149,23 @@ def sample_params(rng: np.random.Generator | int) -> ReflectanceParams:
     stubble = float(rng.uniform(0.3, 1.0)) if rng.random() < 0.35 else 0.0
     freckle_p = 0.5 if light else 0.05
     freckles = int(rng.integers(20, 250)) if rng.random() < freckle_p else 0
+    # The vermilion has a thinner epidermis over denser capillaries than the skin: redder and,
+    # on light skin, mostly darker than the skin around it; on darker skin more often darker
+    # (hyperpigmented) than lighter (a pinker lip). Either way its melanin is 1.3 to 1.8 times
+    # the skin's, or as many times less, so that the lips show where melanin masks the blood.
+    darker_lips = rng.random() < (0.7 if light else 0.6)
+    lip_step = float(rng.uniform(0.25, 0.6))
+    lip_melanin = float(np.exp(lip_step if darker_lips else -lip_step))
     return ReflectanceParams(
         melanin=melanin,
         haemoglobin=haemoglobin,
         target_ita=target_ita,
         blotch=float(rng.uniform(0.04, 0.14)),
         red_blotch=float(rng.uniform(0.1, 0.3)),
-        lip_redness=float(rng.uniform(1.6, 3.0)),
-        lip_melanin=float(rng.uniform(0.6, 1.1)),
+        lip_redness=float(rng.uniform(2.5, 4.5)),
+        lip_melanin=lip_melanin,
         cheek_redness=float(rng.uniform(1.05, 1.8)),
-        eye_darkening=float(rng.uniform(1.05, 1.5)),
+        eye_darkening=float(rng.uniform(1.15, 1.7)),
         hair_rgb=hair_rgb,
         brow_density=float(rng.uniform(0.55, 0.95)),
         stubble=stubble,
@@ -270,7 +282,32 @@ def _pigment_maps(
     return melanin, haemoglobin
 
 
-def _diffuse_map(p: ReflectanceParams, reg: dict, rng: np.random.Generator, res: int) -> np.ndarray:
+def _mouth_line(layout: FaceLayout, res: int) -> np.ndarray:
+    """(res, res) darkening weight of the lip junction, the shadowed line between the lips.
+
+    A line along the inner contour (60-64 and 64-68-60) about 0.004 face widths wide; below
+    0.7 texel it is widened keeping its area (its integrated darkness), as a low-pass would,
+    so that the line survives at 64 texels instead of vanishing between texel centres.
+    """
+    lm = layout.landmarks_uv
+    width = 0.004 * layout.face_width
+    w = max(width, 0.7 / res)
+    out = np.zeros((res, res))
+    inner = lm[60:68]
+    for line in (inner[0:5], np.concatenate([inner[4:8], inner[:1]])):
+        box = local_grid(line, 4.0 * w, res)
+        if box is None:
+            continue
+        rows, cols, u, v = box
+        dist, _ = polyline_distance(line, u, v)
+        out[rows, cols] = np.maximum(out[rows, cols], np.exp(-0.5 * (dist / w) ** 2))
+    return np.clip(out * width / w, 0.0, 1.0)
+
+
+def _diffuse_map(
+    p: ReflectanceParams, layout: FaceLayout, reg: dict, rng: np.random.Generator, res: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Diffuse albedo (res, res, 3) and its hair cover (res, res) (see :class:`Reflectance`)."""
     melanin, haemoglobin = _pigment_maps(p, reg, rng, res)
     rgb = lut_rgb(melanin, haemoglobin).astype(np.float64)
     hair = np.asarray(p.hair_rgb)
@@ -278,6 +315,7 @@ def _diffuse_map(p: ReflectanceParams, reg: dict, rng: np.random.Generator, res:
     strands = _fine_noise(rng, res, (0.4, 1.2))
     brow = reg["brows"] * np.clip(p.brow_density + 0.35 * strands, 0.0, 1.0)
     rgb = rgb * (1.0 - brow[..., None]) + hair * brow[..., None]
+    cover = brow
     # Stubble: sparse follicle dots in hair colour plus a blue-grey shadow of hair under skin.
     if p.stubble > 0.0:
         beard = p.stubble * reg["beard"]
@@ -285,9 +323,11 @@ def _diffuse_map(p: ReflectanceParams, reg: dict, rng: np.random.Generator, res:
         shadow = 1.0 - beard[..., None] * np.array([0.28, 0.24, 0.16])
         mix = (0.8 * beard * dots)[..., None]
         rgb = (rgb * shadow) * (1.0 - mix) + hair * mix
+        cover = 1.0 - (1.0 - cover) * (1.0 - mix[..., 0])
     # The lip junction (the mouth line) is in shadow even at rest: darken it.
-    rgb *= 1.0 - 0.35 * reg["mouth"][..., None]
-    return np.clip(rgb, 0.0, 1.0).astype(np.float32)
+    mouth = np.maximum(reg["mouth"], _mouth_line(layout, res))
+    rgb *= 1.0 - 0.45 * mouth[..., None]
+    return np.clip(rgb, 0.0, 1.0).astype(np.float32), np.clip(cover, 0, 1).astype(np.float32)
 
 
 def _specular_map(
@@ -420,7 +460,7 @@ def generate_reflectance(
     params = sample_params(rng) if params is None else params
     layout = layout.resized(res)
     reg = face_regions(layout, res)
-    diffuse = _diffuse_map(params, reg, rng, res)
+    diffuse, hair_cover = _diffuse_map(params, layout, reg, rng, res)
     specular = _specular_map(params, reg, rng, res)
     normals = height_to_normals(_heightfield(params, layout, reg, rng, res))
     skin = (reg["skin"] > 0.5) & layout.face_mask
@@ -435,4 +475,5 @@ def generate_reflectance(
         haemoglobin=params.haemoglobin,
         ita=ita,
         params=params,
+        hair_cover=hair_cover,
     )

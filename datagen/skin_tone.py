@@ -19,6 +19,13 @@ way before rendering. Here (:func:`match_skin_tone`):
 4. Add the detail back (pores and freckles survive), blend with a weight that ramps from 0 at
    the mask edge to 1 at ``feather_px`` inside it, and convert back to linear sRGB (clipped to
    [0, 1]). Texels outside the mask are returned bit-for-bit unchanged. As and N are not touched.
+5. Hair (brows, stubble) is not skin: given its cover ``hair`` (the fraction of each texel
+   that is hair, :attr:`datagen.reflectance.Reflectance.hair_cover`), steps 2-3 use the skin
+   only (the base is low-passed over skin texels, weighted by 1 - hair, and the distributions
+   are those of texels under half hair), and the hair's share of each texel is composited
+   back in linear sRGB: ``out = (1 - hair) * re-toned + hair * original``. Without this, a
+   brow re-toned from dark to light skin became the lighter tone plus its (now grey) detail:
+   grey-blue brows and stubble instead of dark-brown hair.
 
 The target is either another albedo map with its own mask (:class:`ToneReference`) or a
 biophysical skin tone (melanin, haemoglobin) from :mod:`datagen.skin_spectral`, which
@@ -118,8 +125,9 @@ def sample_target_tone(rng: np.random.Generator | int) -> SkinTone:
 
 
 def _masked_lowpass(lab: np.ndarray, mask: np.ndarray, sigma: float) -> np.ndarray:
-    """Gaussian low-pass of (H, W, C) using only the masked texels (normalised convolution)."""
-    m = mask.astype(np.float64)
+    """Gaussian low-pass of (H, W, C) using only the masked texels (normalised convolution);
+    mask: (H, W) bool, or float weights in [0, 1]."""
+    m = np.asarray(mask, np.float64)
     weight = gaussian_filter(m, sigma, mode="nearest")
     out = np.empty_like(lab)
     for c in range(lab.shape[2]):
@@ -135,8 +143,19 @@ def _quantiles(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return uniq, (upper - 0.5 * counts) / len(values)
 
 
-def _match_channel(src: np.ndarray, ref: np.ndarray, tail: float) -> np.ndarray:
-    """Map src values so that their distribution is ref's (in the central quantiles)."""
+def _match_channel(
+    src: np.ndarray, ref: np.ndarray, tail: float, select: np.ndarray | None = None
+) -> np.ndarray:
+    """Map src values so that their distribution is ref's (in the central quantiles).
+
+    select: (len(src),) bool, the values whose distribution is matched (all by default); the
+    others follow the same monotone curve, interpolated between the selected values and
+    continued with slope 1 beyond them.
+    """
+    if select is not None and not select.all():
+        uniq, first = np.unique(src[select], return_index=True)
+        curve = _match_channel(src[select], ref, tail)[first]
+        return _extend(src, uniq, curve)
     uniq, q = _quantiles(src)
     ref_sorted = np.sort(ref)
     ref_q = (np.arange(len(ref)) + 0.5) / len(ref)
@@ -148,6 +167,13 @@ def _match_channel(src: np.ndarray, ref: np.ndarray, tail: float) -> np.ndarray:
         mapped = np.where(q < lo, mapped + (uniq - src_lo), mapped)
         mapped = np.where(q > hi, mapped + (uniq - src_hi), mapped)
     return mapped[np.searchsorted(uniq, src)]
+
+
+def _extend(x: np.ndarray, knots: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Piecewise-linear curve through (knots, values), continued with slope 1 at both ends."""
+    out = np.interp(x, knots, values)
+    out = np.where(x < knots[0], values[0] + (x - knots[0]), out)
+    return np.where(x > knots[-1], values[-1] + (x - knots[-1]), out)
 
 
 def _feather(mask: np.ndarray, feather_px: float) -> np.ndarray:
@@ -169,6 +195,7 @@ def match_skin_tone(
     feather_px: float | None = None,
     base_sigma_px: float | None = None,
     tail: float = 0.05,
+    hair: np.ndarray | None = None,
 ) -> ToneMatch:
     """Give this albedo the skin tone of ``target`` by CIELAB histogram matching (see module).
 
@@ -183,6 +210,7 @@ def match_skin_tone(
     the source). base_sigma_px: the low-pass sigma separating base and detail (default
     max(1.5, W / 128) texels; scaled to the target's size for the target). Returns (albedo,
     ita_before, ita_after); texels outside face_mask are unchanged bit for bit.
+    hair: (H, W) in [0, 1], the hair cover of each texel (module, step 5); None: no hair.
     """
     albedo = np.asarray(diffuse_albedo, np.float32)
     mask = np.asarray(face_mask, bool)
@@ -191,18 +219,35 @@ def match_skin_tone(
     res = albedo.shape[1]
     sigma = max(1.5, res / 128.0) if base_sigma_px is None else float(base_sigma_px)
     lab = linear_srgb_to_lab(albedo)
-    base = _masked_lowpass(lab, mask, sigma)
+    cover = _hair_cover(hair, mask)
+    skin = mask & (cover < 0.5)
+    if not skin.any():
+        raise ValueError("hair covers every texel of face_mask: no skin to re-tone")
+    base = _masked_lowpass(lab, mask * (1.0 - cover), sigma)
     ref_sigma = sigma * reference.diffuse_albedo.shape[1] / res
     ref_lab = linear_srgb_to_lab(reference.diffuse_albedo)
     ref_base = _masked_lowpass(ref_lab, reference.face_mask, ref_sigma)[reference.face_mask]
     matched = base.copy()
     for c in range(3):
-        matched[..., c][mask] = _match_channel(base[..., c][mask], ref_base[:, c], tail)
+        matched[..., c][mask] = _match_channel(base[..., c][mask], ref_base[:, c], tail, skin[mask])
     feather = max(1.0, res / 128.0) if feather_px is None else float(feather_px)
     weight = _feather(mask, feather)[..., None]
     out = lab_to_linear_srgb(lab + weight * (matched - base))
+    if hair is not None:
+        out = (1.0 - cover[..., None]) * out + cover[..., None] * albedo
     out = np.where(mask[..., None], np.clip(out, 0.0, 1.0).astype(np.float32), albedo)
     return ToneMatch(out, ita_degrees(albedo, mask), ita_degrees(out, mask))
+
+
+def _hair_cover(hair: np.ndarray | None, mask: np.ndarray) -> np.ndarray:
+    if hair is None:
+        return np.zeros(mask.shape)
+    cover = np.asarray(hair, np.float64)
+    if cover.shape != mask.shape:
+        raise ValueError(f"hair must be {mask.shape}, got {cover.shape}")
+    if not np.isfinite(cover).all():
+        raise ValueError("hair contains NaN or infinity")
+    return np.clip(cover, 0.0, 1.0)
 
 
 def _as_reference(target: ToneReference | SkinTone | tuple) -> ToneReference:

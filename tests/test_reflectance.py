@@ -193,3 +193,18 @@ def test_layout_from_a_face_model_like_object() -> None:
     Model.landmarks_uv = None
     with pytest.raises(ValueError, match="fake"):
         FaceLayout.from_model(Model(), 32)
+
+
+def test_lips_and_mouth_line_show_at_64_texels() -> None:
+    """At the model's resolution the lips differ from the skin around them at every tone."""
+    from datagen.skin_spectral import linear_srgb_to_lab
+
+    layout = FaceLayout.synthetic(64)
+    reg = face_regions(layout)
+    lips = reg["lips"] > 0.5
+    skin = (reg["skin"] > 0.9) & (reg["cheeks"] < 0.3) & (reg["nose"] < 0.2)
+    contrast = []
+    for seed in range(12):
+        lab = linear_srgb_to_lab(generate_reflectance(layout, 64, seed).diffuse_albedo)
+        contrast.append(np.linalg.norm(lab[lips].mean(0) - lab[skin].mean(0)))
+    assert np.median(contrast) > 6.0 and min(contrast) > 2.0, np.round(contrast, 1)

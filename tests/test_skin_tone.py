@@ -124,3 +124,34 @@ def test_bad_inputs() -> None:
         match_skin_tone(albedo, mask[:4], (0.1, 0.02))
     with pytest.raises(TypeError):
         match_skin_tone(albedo, mask, "dark")
+
+
+def test_retoning_dark_to_light_keeps_brows_and_stubble_hair_coloured() -> None:
+    """Hair (brows, stubble) is composited back: a dark subject re-toned light keeps dark-brown
+    hair texels (the plain transfer turned them a light grey), and only skin drives the match."""
+    import dataclasses
+
+    from datagen.face_layout import face_regions
+    from datagen.reflectance import sample_params
+
+    layout = FaceLayout.synthetic(64)
+    params = dataclasses.replace(
+        sample_params(5), melanin=0.35, stubble=0.9, hair_rgb=(0.045, 0.028, 0.018)
+    )
+    r = generate_reflectance(layout, 64, 5, params=params)
+    mask, hair = layout.face_mask, r.hair_cover
+    assert hair is not None and hair.shape == mask.shape and 0.0 <= hair.min() <= hair.max() <= 1
+    assert hair[face_regions(layout)["brows"] > 0.9].mean() > 0.5
+    light = SkinTone(0.03, 0.02)
+    plain = match_skin_tone(r.diffuse_albedo, mask, light)
+    aware = match_skin_tone(r.diffuse_albedo, mask, light, hair=hair)
+    assert aware.ita_after > 45  # the skin still becomes light
+    haired = mask & (hair > 0.7)
+    l_plain = linear_srgb_to_lab(plain.albedo)[haired]
+    l_aware = linear_srgb_to_lab(aware.albedo)[haired]
+    assert np.median(l_plain[:, 0]) > 50  # the bug: light grey "hair"
+    assert np.median(l_aware[:, 0]) < 45 and np.median(l_aware[:, 2]) > 3  # dark, brown (b*)
+    full = hair >= 1.0
+    np.testing.assert_array_equal(aware.albedo[full & mask], r.diffuse_albedo[full & mask])
+    none = match_skin_tone(r.diffuse_albedo, mask, light, hair=np.zeros_like(hair))
+    np.testing.assert_allclose(none.albedo, plain.albedo, atol=1e-6)

@@ -70,12 +70,14 @@ def make_subject(cfg: RenderUVConfig, index: int, name: str, folders: dict[str, 
     from datagen.uv_raster import rasterize_uv
 
     record: dict = {"name": name}
+    hair = None  # the hair cover of the diffuse albedo, where known
     if name in folders:
         subject = byo_subject(folders[name], cfg.res)
         record["source"] = str(folders[name])
     else:
         face = _face_generator(cfg.res).generate(rng(cfg.seed, FACE, index), name=name)
         subject = face.subject
+        hair = face.reflectance.hair_cover
         record.update(
             source="embedded face model",
             identity=np.round(face.identity, 6).tolist(),
@@ -95,8 +97,8 @@ def make_subject(cfg: RenderUVConfig, index: int, name: str, folders: dict[str, 
     if augment:
         # Re-tone all of the head's skin (every covered texel), not only the face region:
         # the albedo map is learnt over the whole layout, and a seam at the face-mask edge
-        # would be learnt with it.
-        match = match_skin_tone(subject.diffuse_albedo, raster.covered, target)
+        # would be learnt with it. Brows and stubble keep their hair colour (hair=).
+        match = match_skin_tone(subject.diffuse_albedo, raster.covered, target, hair=hair)
         subject.diffuse_albedo = np.clip(match.albedo, 0.0, 1.0).astype(np.float32)
         ita_after = float(ita_degrees(subject.diffuse_albedo, face_mask))
     record.update(
