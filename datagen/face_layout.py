@@ -28,6 +28,7 @@ __all__ = [
     "face_regions",
     "local_grid",
     "polyline_distance",
+    "smooth_mask",
     "uv_grid",
 ]
 
@@ -88,6 +89,26 @@ def uv_grid(res: int) -> tuple[np.ndarray, np.ndarray]:
     u = np.broadcast_to(c[None, :], (res, res))
     v = np.broadcast_to(1.0 - c[:, None], (res, res))
     return u, v
+
+
+def smooth_mask(fine: np.ndarray, res: int, sigma_uv: float = 0.02) -> np.ndarray:
+    """A (res, res) bool mask with a smooth edge, from a finer bool mask of the same square.
+
+    fine: (S, S) bool, S a multiple of res (e.g. a face region rasterised at 4 res). The
+    region is blurred by a Gaussian of sigma_uv (UV units) and cut at one half (which moves a
+    straight edge by nothing and rounds zigzags away: a triangle-by-triangle region boundary
+    has teeth of a few texels at 256, a staircase of isolated texels at 64), then each texel
+    of res keeps its area's majority. Openings wider than a few sigma (eyes, mouth) stay open.
+    """
+    fine = np.asarray(fine, bool)
+    size = fine.shape[0]
+    if fine.ndim != 2 or fine.shape[1] != size or size % res:
+        raise ValueError(
+            f"fine mask must be square with a multiple of {res} texels, got {fine.shape}"
+        )
+    soft = gaussian_filter(fine.astype(np.float64), sigma_uv * size, mode="constant") > 0.5
+    k = size // res
+    return soft.reshape(res, k, res, k).mean(axis=(1, 3)) > 0.5
 
 
 @dataclass(eq=False)

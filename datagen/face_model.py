@@ -328,14 +328,18 @@ class FaceModel:
     def face_mask_texture(self, size: int) -> np.ndarray:
         """The face region as a (size, size) bool texture, row 0 at the top (v = 1).
 
-        A texel is on the face when its centre, u = (col + 0.5) / size and
-        v = 1 - (row + 0.5) / size, lies in a ``face_mask`` triangle.
+        The ``face_mask`` triangles, rasterised at 4x size (at least 256) and smoothed
+        (:func:`datagen.face_layout.smooth_mask`: the triangles' boundary zigzags, a jagged
+        staircase at 64 texels), on the texels whose centre a triangle covers (has geometry).
         """
         if self.uv is None:
             raise FaceModelError(f"{self.name}: the model has no UV layout")
+        from datagen.face_layout import smooth_mask
         from datagen.uv_raster import rasterize_uv
 
-        return rasterize_uv(self.mesh(name=f"{self.name} (mean)"), size).face_mask
+        mesh = self.mesh(name=f"{self.name} (mean)")
+        fine = rasterize_uv(mesh, size * max(4, -(-256 // size))).face_mask
+        return smooth_mask(fine, size) & rasterize_uv(mesh, size).covered
 
     def expression_index(self, name: str) -> int:
         """Position of a named expression (e.g. ``"jawOpen"``) in the coefficient vector."""

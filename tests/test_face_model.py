@@ -355,3 +355,15 @@ def test_save_load_round_trip(tmp_path, model: FaceModel) -> None:
     assert again.expression_names == model.expression_names
     model.save(tmp_path / "copy2.npz")
     assert (tmp_path / "copy.npz").read_bytes() == (tmp_path / "copy2.npz").read_bytes()
+
+
+def test_face_mask_texture_has_a_smooth_top_edge_at_64(model: FaceModel) -> None:
+    """The face triangles' boundary zigzags; the mask texture follows a smoothed one, so that
+    the top edge at the model's 64 texels is no staircase of isolated texels."""
+    from datagen.uv_raster import rasterize_uv
+
+    texture = model.face_mask_texture(64)
+    assert not (texture & ~rasterize_uv(model.mesh(), 64).covered).any()  # geometry under it
+    cols = np.flatnonzero(texture[:32].any(0))[3:-3]
+    top = np.array([np.argmax(texture[:, c]) for c in cols])
+    assert np.abs(np.diff(top)).sum() <= 4, top

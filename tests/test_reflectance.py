@@ -208,3 +208,20 @@ def test_lips_and_mouth_line_show_at_64_texels() -> None:
         lab = linear_srgb_to_lab(generate_reflectance(layout, 64, seed).diffuse_albedo)
         contrast.append(np.linalg.norm(lab[lips].mean(0) - lab[skin].mean(0)))
     assert np.median(contrast) > 6.0 and min(contrast) > 2.0, np.round(contrast, 1)
+
+
+def test_smooth_mask_rounds_zigzags_and_keeps_straight_edges() -> None:
+    from datagen.face_layout import smooth_mask
+
+    fine = np.zeros((256, 256), bool)
+    rows = np.arange(256)[:, None]
+    cols = np.arange(256)[None, :]
+    fine[(rows >= 40 + 4 * ((cols // 8) % 2)) & (rows < 200)] = True  # teeth on the top edge
+    fine[(rows >= 120) & (rows < 140) & (cols >= 100) & (cols < 160)] = False  # an opening
+    mask = smooth_mask(fine, 64)
+    top = np.array([np.argmax(mask[:, c]) for c in range(8, 56)])
+    assert np.ptp(top) == 0 and abs(top[0] - 10.5) <= 1  # straight, through the teeth's middle
+    assert not mask[32, 32]  # the opening stays open
+    assert mask[45, 10] and not mask[55, 10]  # the straight bottom edge stays at row 50
+    with pytest.raises(ValueError):
+        smooth_mask(fine, 60)

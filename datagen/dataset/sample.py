@@ -87,7 +87,9 @@ def make_subject(cfg: RenderUVConfig, index: int, name: str, folders: dict[str, 
     raster = rasterize_uv(subject.mesh, cfg.res)
     face_mask = raster.face_mask
     if subject.face_mask is not None:
-        face_mask = face_mask & subject.face_mask
+        # The subject's own mask on the texels with geometry: for generated faces the model's
+        # smoothed face region (FaceModel.face_mask_texture), not the triangles' jagged one.
+        face_mask = raster.covered & subject.face_mask
     raster.face_mask = face_mask
     skin = rng(cfg.seed, SKIN, index)
     augment = bool(skin.random() < cfg.augment_skin)
