@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from matplotlib.path import Path as PolyPath
-from scipy.ndimage import gaussian_filter
+from scipy.ndimage import binary_fill_holes, gaussian_filter, label
 from scipy.special import erfc
 
 __all__ = [
@@ -92,13 +92,14 @@ def uv_grid(res: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def smooth_mask(fine: np.ndarray, res: int, sigma_uv: float = 0.02) -> np.ndarray:
-    """A (res, res) bool mask with a smooth edge, from a finer bool mask of the same square.
+    """A (res, res) bool mask with a smooth outline, from a finer bool mask of the same square.
 
     fine: (S, S) bool, S a multiple of res (e.g. a face region rasterised at 4 res). The
     region is blurred by a Gaussian of sigma_uv (UV units) and cut at one half (which moves a
     straight edge by nothing and rounds zigzags away: a triangle-by-triangle region boundary
     has teeth of a few texels at 256, a staircase of isolated texels at 64), then each texel
-    of res keeps its area's majority. Openings wider than a few sigma (eyes, mouth) stay open.
+    of res keeps its area's majority. Openings in the region (holes of at least two texels of
+    res: eyes, mouth) are kept as they were, only pinholes are filled.
     """
     fine = np.asarray(fine, bool)
     size = fine.shape[0]
@@ -106,9 +107,17 @@ def smooth_mask(fine: np.ndarray, res: int, sigma_uv: float = 0.02) -> np.ndarra
         raise ValueError(
             f"fine mask must be square with a multiple of {res} texels, got {fine.shape}"
         )
-    soft = gaussian_filter(fine.astype(np.float64), sigma_uv * size, mode="constant") > 0.5
     k = size // res
-    return soft.reshape(res, k, res, k).mean(axis=(1, 3)) > 0.5
+    soft = gaussian_filter(fine.astype(np.float64), sigma_uv * size, mode="constant") > 0.5
+    holes, _ = label(binary_fill_holes(fine) & ~fine)
+    area = np.bincount(holes.ravel())
+    openings = (holes > 0) & (area[holes] >= 2 * k * k)
+    soft &= ~openings
+
+    def coarse(m: np.ndarray) -> np.ndarray:
+        return m.reshape(res, k, res, k).mean(axis=(1, 3)) > 0.5
+
+    return coarse(soft) & ~coarse(openings)
 
 
 @dataclass(eq=False)

@@ -1,8 +1,10 @@
 """``python -m datagen.preview_faces --out DIR``: a contact sheet of generated default faces.
 
-One row per subject: diffuse albedo (sRGB), specular albedo, normals ((n + 1) / 2), the UV bake
-and a three-quarter camera render under a shipped environment map, with the subject's ITA and
-skin-tone class. Writes ``DIR/faces.png`` and ``DIR/faces.json`` (the subjects' parameters).
+One row per subject: diffuse albedo (sRGB), specular albedo, normals ((n + 1) / 2), the face
+mask, the UV bake and a three-quarter camera render under a shipped environment map, with the
+subject's ITA and skin-tone class. ``--retone-ita`` first re-tones every face to one skin tone
+the way the dataset's skin-tone augmentation does (:func:`datagen.skin_tone.match_skin_tone`).
+Writes ``DIR/faces.png`` and ``DIR/faces.json`` (the subjects' parameters).
 """
 
 from __future__ import annotations
@@ -16,7 +18,8 @@ from tqdm import tqdm
 
 from datagen.camera import Camera, render_camera
 from datagen.default_faces import FaceGenerator, skin_maps
-from datagen.skin_spectral import ita_class
+from datagen.skin_spectral import SkinTone, ita_class, melanin_for_ita
+from datagen.skin_tone import match_skin_tone
 from datagen.uv_bake import BakeSettings, UVBaker
 from datagen.uv_raster import rasterize_uv
 from envmaps.io import EnvmapError, read_envmap
@@ -43,6 +46,9 @@ class PreviewFacesConfig:
     envmap: Path = DEFAULT_ENVMAP
     """Environment map of the renders."""
     spp: int = 64
+    retone_ita: float | None = None
+    """Re-tone every face to this ITA (degrees; haemoglobin 2 %) by histogram matching, as the
+    dataset's skin-tone augmentation does; unset: the faces as generated."""
 
 
 def _camera(res: int) -> Camera:
@@ -55,12 +61,21 @@ def run(cfg: PreviewFacesConfig) -> Path:
         raise ValueError("--n and --spp must be positive and --res at least 8")
     env = normalise_exposure(read_envmap(cfg.envmap))
     generator = FaceGenerator(cfg.res)
-    rng = np.random.default_rng(cfg.seed)
     rows, records, baker = [], [], None
     for i in tqdm(range(cfg.n), desc="faces", unit="face"):
+        # Each face from its own stream, so that face i does not depend on the ones before it.
+        rng = np.random.default_rng([cfg.seed, i])
         face = generator.generate(rng, name=f"face_{i:02d}")
         s, maps = face.subject, skin_maps(face.subject)
         raster = rasterize_uv(s.mesh, cfg.res)
+        ita = face.reflectance.ita
+        if cfg.retone_ita is not None:
+            tone = SkinTone(float(melanin_for_ita(cfg.retone_ita, 0.02)), 0.02)
+            hair = face.reflectance.hair_cover
+            match = match_skin_tone(s.diffuse_albedo, raster.covered, tone, hair=hair)
+            s.diffuse_albedo, ita = match.albedo, match.ita_after
+            maps = skin_maps(s)
+        mask = raster.covered & s.face_mask  # the sample mask of the dataset
         if baker is None:
             baker = UVBaker(s.mesh, maps, env, raster=raster)
         else:
@@ -69,16 +84,24 @@ def run(cfg: PreviewFacesConfig) -> Path:
         shown = camera_encode(bake)
         render = render_camera(s.mesh, maps, env, _camera(cfg.res), spp=cfg.spp, seed=i)
         rows.append({
-            "name": s.name, "ita": face.reflectance.ita, "class": ita_class(face.reflectance.ita),
+            "name": s.name, "ita": ita, "class": ita_class(ita),
             "ad": linear_to_srgb(s.diffuse_albedo), "as": s.specular_albedo[..., 0],
-            "n": (s.normals + 1) / 2, "bake": shown, "render": camera_encode(render.image),
+            "n": (s.normals + 1) / 2, "mask": mask.astype(np.float32), "bake": shown,
+            "render": camera_encode(render.image),
         })  # fmt: skip
-        records.append({"name": s.name, "ita": face.reflectance.ita,
+        records.append({"name": s.name, "ita": ita,
                         "reflectance": face.reflectance.params.to_dict()})  # fmt: skip
     image_grid(
         cfg.out / "faces.png",
-        [[row[key] for key in ("ad", "as", "n", "bake", "render")] for row in rows],
-        col_titles=("diffuse albedo", "specular albedo", "normals", "UV bake", "render"),
+        [[row[key] for key in ("ad", "as", "n", "mask", "bake", "render")] for row in rows],
+        col_titles=(
+            "diffuse albedo",
+            "specular albedo",
+            "normals",
+            "face mask",
+            "UV bake",
+            "render",
+        ),
         row_labels=[f"{row['name']}\nITA {row['ita']:.0f}°\n{row['class']}" for row in rows],
         panel_size=(2.0, 2.1),
     )
