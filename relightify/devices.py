@@ -9,8 +9,10 @@ __all__ = ["torch_device"]
 
 
 def torch_device(name: str) -> torch.device:
-    """The torch device ``--device`` names, or ``ValueError`` naming the option when it is no
-    device or one this torch cannot use."""
+    """The torch device ``--device`` names ("auto": CUDA where there is one, else the CPU), or
+    ``ValueError`` naming the option when it is no device or one this torch cannot use."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     try:
         device = torch.device(name)
     except (RuntimeError, ValueError, TypeError):

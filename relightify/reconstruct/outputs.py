@@ -1,0 +1,161 @@
+"""The completion of one unwrapped face and what is made from it: the maps at ``--tex-res``,
+the renders, the preview and the turntable (``relightify.reconstruct.pipeline`` calls these)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from uvmaps.conventions import (
+    MAP_CHANNELS,
+    camera_encode,
+    decode_normals,
+    encode_normals,
+    srgb_to_linear,
+    to_network,
+)
+
+__all__ = ["complete_maps", "export_maps", "relit_render", "write_renders"]
+
+
+def complete_maps(model, partial: np.ndarray, known: np.ndarray, layout: np.ndarray, cfg):
+    """(res, res, 3) partial texture in [0, 1], its mask and the layout's face region ->
+    (K, res, res, 10) completions in model space [0, 1] (the observed texels pasted back)."""
+    import torch
+
+    from relightify.complete import complete, default_params
+
+    res = model.res
+    maps = torch.zeros(1, 10, res, res)
+    a, b = MAP_CHANNELS["texture"]
+    maps[:, a:b] = to_network(torch.from_numpy(partial).permute(2, 0, 1))[None]
+    mask = torch.from_numpy(known.astype(np.float32))[None, None]
+    lay = torch.from_numpy(layout.astype(np.float32))[None, None]
+    result = complete(model, maps, {"texture": mask}, layout_mask=lay, algorithm=cfg.algorithm,
+                      params=default_params(cfg.algorithm), samples=cfg.samples,
+                      seed=cfg.seed)  # fmt: skip
+    return result.unit_maps().permute(0, 2, 3, 1).cpu().numpy().astype(np.float32)
+
+
+def export_maps(mean, partial_hi, known_hi, region_hi, tex_res: int, res: int) -> dict:
+    """The maps written out, each (tex_res, tex_res, C) in model space [0, 1]: the texture
+    blended from the photo and the completion (``pipeline.blend_texture``), the reflectance
+    upsampled (the normals renormalised); texels outside the face region take the nearest
+    inside one."""
+    from relightify.reconstruct.pipeline import BLEND_BAND, blend_texture, extend_outside, upsample
+
+    out = {}
+    f = tex_res // res
+    for name, (a, b) in MAP_CHANNELS.items():
+        up = upsample(mean[..., a:b], tex_res)
+        if name == "texture":
+            up = blend_texture(partial_hi, known_hi, up, BLEND_BAND * f)
+        if name == "normals":
+            n = decode_normals(up)
+            up = encode_normals(n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-6))
+        out[name] = extend_outside(np.clip(up, 0.0, 1.0).astype(np.float32), region_hi)
+    return out
+
+
+def relit_render(mesh, maps: dict, camera, envmap_name: str, spp: int) -> np.ndarray:
+    """Mitsuba's render of the reflectance maps under a shipped map (normalised to mean
+    radiance 1, as the dataset's maps are) from ``camera``, camera-encoded as the texture is:
+    (H, W, 3) in [0, 1]."""
+    from datagen.camera import render_camera
+    from datagen.uv_bake import SkinMaps
+    from envmaps import DEFAULT_FOLDER, normalise_exposure, read_envmap
+
+    skin = SkinMaps(
+        srgb_to_linear(maps["diffuse_albedo"]).astype(np.float32),
+        maps["specular_albedo"].astype(np.float32),
+        decode_normals(maps["normals"]).astype(np.float32),
+    )
+    env = normalise_exposure(read_envmap(DEFAULT_FOLDER / f"{envmap_name}.exr"))
+    render = render_camera(mesh, skin, env, camera, spp=spp)
+    return camera_encode(render.image)
+
+
+def write_renders(
+    out: Path, photo, fit, mesh, final: dict, partial_hi, known_hi, region_hi, std, cfg
+) -> list[str]:
+    """render_input_view.png, render_yaw30.png, render_relit.png (the photo's size, from the
+    fitted camera), preview.png and turntable.gif; returns the file names. ``std``: the
+    (res, res, 10) standard deviation of the completions, or None for one completion."""
+    from PIL import Image
+
+    from relightify.reconstruct.views import textured_view, turned_camera
+    from uvmaps.figures import image_grid
+    from uvmaps.image_io import write_png
+
+    image = photo.image.astype(np.float32) / 255.0
+    centre = mesh.vertices.mean(0).astype(np.float64)
+    texture = final["texture"]
+    names = []
+    input_view = textured_view(mesh, texture, fit.camera, background=image)
+    write_png(out / "render_input_view.png", input_view)
+    yaw30 = textured_view(mesh, texture, turned_camera(fit.camera, centre, 30.0), 1.0)
+    write_png(out / "render_yaw30.png", yaw30)
+    relit = relit_render(mesh, final, fit.camera, cfg.relight_envmap, cfg.render_spp)
+    write_png(out / "render_relit.png", relit)
+    names += ["render_input_view.png", "render_yaw30.png", "render_relit.png"]
+
+    overlay = image.copy()
+    fitted = np.asarray(fit.fitted_landmarks)
+    detected = np.asarray(fit.detected_landmarks)
+    _draw_points(overlay, detected, (0.1, 1.0, 0.1))
+    _draw_points(overlay, fitted, (1.0, 0.2, 0.2))
+    head = _square_camera(fit.camera, centre, 256)
+    thumbs = [relit_render(mesh, final, head, name, cfg.render_spp) for name in cfg.preview_envmaps]
+    shown = region_hi[..., None]
+    row1 = {"input": image, "landmarks (green) / fit (red)": overlay,
+            "partial texture": np.where(known_hi[..., None], partial_hi, 0.0),
+            "completed texture": np.where(shown, texture, 0.0)}  # fmt: skip
+    row2 = {"diffuse albedo": np.where(shown, final["diffuse_albedo"], 0.0),
+            "specular albedo": np.where(region_hi, final["specular_albedo"][..., 0], 0.0),
+            "normals": np.where(shown, final["normals"], 0.0)}  # fmt: skip
+    row3: dict = {}
+    if std is not None:
+        for name, (c0, c1) in MAP_CHANNELS.items():
+            s = std[..., c0:c1].mean(-1)
+            row3[f"{name} std (x4)"] = np.clip(4.0 * s, 0.0, 1.0)
+    row4 = {f"relit: {n}": t for n, t in zip(cfg.preview_envmaps, thumbs, strict=True)}
+    row4["textured, 30 deg"] = textured_view(mesh, texture, turned_camera(head, centre, 30.0))
+    rows = [row1, row2, *([row3] if row3 else []), row4]
+    image_grid(out / "preview.png", rows, title=f"{photo.path.name}: reconstruction")
+    names.append("preview.png")
+
+    if cfg.turntable_frames > 0:
+        frames = []
+        size = min(256, max(fit.camera.width, fit.camera.height))
+        cam = _square_camera(fit.camera, centre, size)
+        for yaw in np.linspace(-60.0, 60.0, cfg.turntable_frames):
+            view = textured_view(mesh, texture, turned_camera(cam, centre, float(yaw)), 1.0)
+            frames.append(Image.fromarray((np.clip(view, 0, 1) * 255 + 0.5).astype(np.uint8)))
+        frames += frames[-2:0:-1]
+        frames[0].save(out / "turntable.gif", save_all=True, append_images=frames[1:],
+                       duration=60, loop=0)  # fmt: skip
+        names.append("turntable.gif")
+    return names
+
+
+def _square_camera(camera, centre: np.ndarray, size: int):
+    """A size x size camera at the fitted camera's pose and distance, aimed at the head's
+    centre with a 20 degree field of view (a head fills most of it at portrait distances)."""
+    from datagen.camera import Camera
+
+    R = np.asarray(camera.R, np.float64)
+    eye = camera.centre
+    distance = float(np.linalg.norm(centre - eye))
+    new_eye = centre - R[2] * distance
+    fx = 0.5 * size / np.tan(np.radians(20.0) / 2)
+    K = np.array([[fx, 0, size / 2], [0, fx, size / 2], [0, 0, 1]])
+    return Camera(K, R, -R @ new_eye, size, size)
+
+
+def _draw_points(image: np.ndarray, points: np.ndarray, colour) -> None:
+    h, w = image.shape[:2]
+    r = max(1, round(max(h, w) / 300))
+    for x, y in points:
+        c, rr = int(x), int(y)
+        image[max(0, rr - r) : min(h, rr + r + 1), max(0, c - r) : min(w, c + r + 1)] = colour

@@ -1,0 +1,421 @@
+"""Photo -> relightable face: detect, fit, unwrap, complete, export (the paper's Fig. 2).
+
+One face of one photo goes through :func:`reconstruct_face`; :func:`reconstruct` runs a list
+of photos (each face into its own folder, written under a temporary name and renamed when
+complete, so that a folder that exists is always whole). The steps and their modules:
+
+1. detection and 68 landmarks (:mod:`datagen.face_detect`, dlib's HOG detector and the iBUG
+   300-W predictor of ``face-recognition-models``, on a copy of the photo at most
+   ``--max-fit-side`` pixels across);
+2. the morphable-model fit (:mod:`relightify.reconstruct.fit`): pose, identity, expression and
+   the pinhole camera, in the full photo's pixels;
+3. the unwrap (:mod:`relightify.reconstruct.unwrap`): every texel of the layout at
+   ``--tex-res`` projected into the full-resolution photo through the fitted mesh (depth test,
+   normal-to-view cosine at least ``--min-cos``); the model's partial texture is its box mean
+   (a texel of the model's resolution is known when at least ``KNOWN_FRACTION`` of its
+   sub-texels are, and takes their mean);
+4. completion (:func:`relightify.complete.complete`, ``--algorithm``, ``--samples K`` draws in
+   one batch): the per-texel mean of the K completions is the result, their standard deviation
+   the uncertainty;
+5. export (:mod:`relightify.reconstruct.export`): the texture at ``--tex-res`` is the photo's
+   texels where observed and the completion (bilinearly upsampled) where hidden, blended over
+   a band of ``BLEND_BAND`` model texels inside the mask edge; the reflectance maps are
+   upsampled from the model's resolution (64 px for the compact model).
+
+The photo is taken as the model's texture encoding T as it is (sRGB): a photo's exposure and
+white balance are then the texture's, which is what a texture of that photo should show.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+__all__ = [
+    "BLEND_BAND",
+    "KNOWN_FRACTION",
+    "FaceResult",
+    "ReconstructConfig",
+    "ReconstructError",
+    "blend_texture",
+    "downsample_partial",
+    "face_submesh",
+    "reconstruct",
+    "reconstruct_face",
+]
+
+KNOWN_FRACTION = 0.75
+"""A texel of the model's resolution is observed when this share of its sub-texels is."""
+BLEND_BAND = 1.5
+"""Width, in model texels, of the blend from the completion to the photo inside the mask."""
+
+
+class ReconstructError(RuntimeError):
+    """A photo that cannot be reconstructed (no face, unreadable); the message names it."""
+
+
+@dataclass
+class ReconstructConfig:
+    """Options of ``python -m relightify.reconstruct`` (each photo, each face)."""
+
+    checkpoint: Path | None = None
+    """Model checkpoint (default: the shipped ``checkpoints/compact_default``)."""
+    algorithm: str = "mcg_ddim"
+    """Completion sampler (every one of ``relightify.inpaint``)."""
+    samples: int = 1
+    """Completions drawn from the posterior (one batch); K > 1 writes ``*_std`` maps."""
+    seed: int = 0
+    tex_res: int = 512
+    """Square size of the exported texture and maps (a multiple of the model's)."""
+    min_cos: float = 0.4
+    """Unwrap: a texel is observed when its normal faces the camera with at least this cosine."""
+    max_fit_side: int = 1024
+    """Detection and fitting see the photo downscaled to at most this many pixels across."""
+    all_faces: bool = False
+    """Reconstruct every face found (``<photo>_face<i>``), not only the largest."""
+    overwrite: bool = False
+    """Replace an output folder that exists (otherwise it is refused)."""
+    relight_envmap: str = "studio_3point"
+    """Shipped environment map of ``render_relit.png`` and ``scene.xml``."""
+    preview_envmaps: tuple[str, ...] = ("overcast_01", "sunsky_elev30_az120_t3")
+    """Shipped environment maps of the relit panels of ``preview.png``."""
+    render_spp: int = 32
+    """Samples per pixel of the relit renders."""
+    turntable_frames: int = 24
+    """Frames of ``turntable.gif`` (0: none)."""
+    threads: int | None = None
+    """torch CPU threads (default: torch's)."""
+    device: str = "auto"
+    """torch device: auto, cpu, cuda, cuda:N, mps."""
+
+
+@dataclass
+class FaceResult:
+    """One written face: its folder, the fit's landmark error, the seconds of each stage."""
+
+    folder: Path
+    landmark_error_px: float
+    stage_seconds: dict[str, float] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+
+
+# ---------------------------------------------------------------------------- pure steps
+
+
+def face_submesh(mesh):
+    """The face-region triangles of a model mesh (its ``face_mask``) with only the vertices
+    they use: the part of the head the UV maps describe."""
+    from datagen.mesh import MeshData
+
+    faces = mesh.faces if mesh.face_mask is None else mesh.faces[mesh.face_mask]
+    used = np.unique(faces)
+    remap = np.full(len(mesh.vertices), -1, np.int64)
+    remap[used] = np.arange(len(used))
+    return MeshData(mesh.vertices[used], remap[faces], mesh.uv[used], mesh.normals[used],
+                    name=mesh.name)  # fmt: skip
+
+
+def downsample_partial(
+    partial: np.ndarray, known: np.ndarray, res: int, fraction: float = KNOWN_FRACTION
+) -> tuple[np.ndarray, np.ndarray]:
+    """(R, R, C) partial texture and (R, R) mask -> the model's (res, res, C) and (res, res):
+    each texel the mean of its known sub-texels, known when ``fraction`` of them are."""
+    size = partial.shape[0]
+    if size % res:
+        raise ValueError(f"--tex-res {size} must be a multiple of the model's {res} px")
+    f = size // res
+    k = known.astype(np.float64).reshape(res, f, res, f)
+    share = k.mean((1, 3))
+    total = (partial * known[..., None]).reshape(res, f, res, f, -1).sum((1, 3))
+    mean = total / np.maximum(k.sum((1, 3)), 1.0)[..., None]
+    lo_known = share >= fraction
+    return np.where(lo_known[..., None], mean, 0.0).astype(np.float32), lo_known
+
+
+def upsample(image: np.ndarray, size: int) -> np.ndarray:
+    """(r, r, C) -> (size, size, C) bilinear, texel centres aligned (edges clamped)."""
+    from skimage.transform import resize
+
+    return resize(image, (size, size, image.shape[2]), order=1, mode="edge",
+                  anti_aliasing=False).astype(np.float32)  # fmt: skip
+
+
+def blend_texture(
+    photo_texels: np.ndarray, known: np.ndarray, completion: np.ndarray, band_px: float
+) -> np.ndarray:
+    """The exported texture: ``photo_texels`` where observed, ``completion`` (same size)
+    where hidden, the weight of the photo rising linearly from 0 at the mask edge to 1 at
+    ``band_px`` texels inside it (so no step runs along the edge)."""
+    from scipy.ndimage import distance_transform_edt
+
+    inside = distance_transform_edt(known)  # distance to the nearest hidden texel
+    w = np.clip((inside - 0.5) / max(band_px, 1e-6), 0.0, 1.0)[..., None]
+    return (w * photo_texels + (1.0 - w) * completion).astype(np.float32)
+
+
+def extend_outside(image: np.ndarray, region: np.ndarray) -> np.ndarray:
+    """Texels outside ``region`` take their nearest texel inside it (no dark border bleeds
+    into bilinear lookups or mipmaps at the layout's edge)."""
+    from scipy.ndimage import distance_transform_edt
+
+    if region.all() or not region.any():
+        return image
+    _, (rows, cols) = distance_transform_edt(~region, return_indices=True)
+    return image[rows, cols]
+
+
+def posterior_stats(unit_maps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(K, H, W, 10) completions in [0, 1] -> per-texel mean and standard deviation (the
+    normals' mean renormalised after decoding)."""
+    from uvmaps.conventions import MAP_CHANNELS, decode_normals, encode_normals
+
+    mean = unit_maps.mean(0)
+    std = unit_maps.std(0)
+    a, b = MAP_CHANNELS["normals"]
+    n = decode_normals(mean[..., a:b])
+    n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-6)
+    mean[..., a:b] = encode_normals(n)
+    return mean.astype(np.float32), std.astype(np.float32)
+
+
+# ---------------------------------------------------------------------------- the run
+
+
+def _output_name(photo: Path, index: int | None) -> str:
+    return photo.stem if index is None else f"{photo.stem}_face{index}"
+
+
+def _finish_folder(tmp: Path, final: Path, overwrite: bool) -> None:
+    if final.exists():
+        if not overwrite:
+            raise ReconstructError(f"{final} exists (pass --overwrite to replace it)")
+        shutil.rmtree(final)
+    tmp.rename(final)
+
+
+def reconstruct_face(photo, face, model, cfg: ReconstructConfig, out: Path) -> FaceResult:
+    """Reconstruct one detected face of a :class:`relightify.reconstruct.photo.Photo` into
+    the folder ``out`` (created; it must not exist): every file of the module notes."""
+    from datagen.face_model import FaceModel
+    from datagen.uv_raster import rasterize_uv
+    from relightify.reconstruct import export, outputs
+    from relightify.reconstruct.fit import fit_landmarks
+    from relightify.reconstruct.unwrap import unwrap
+    from uvmaps.conventions import MAP_CHANNELS
+
+    seconds: dict[str, float] = {}
+    clock = time.perf_counter()
+
+    def lap(stage: str) -> None:
+        nonlocal clock
+        now = time.perf_counter()
+        seconds[stage] = round(now - clock, 3)
+        clock = now
+
+    face_model = FaceModel.default()
+    h, w = photo.image.shape[:2]
+    fit = fit_landmarks(face_model, face.landmarks, w, h)
+    warnings = list(getattr(fit, "warnings", []))
+    box = np.asarray(face.box, float)
+    lap("fit")
+
+    mesh = face_submesh(face_model.mesh(fit.identity, fit.expression, name="face"))
+    image = photo.image.astype(np.float32) / 255.0
+    from relightify.reconstruct.views import geometry_buffers
+
+    buffers = geometry_buffers(mesh, fit.camera, image)
+    raster = rasterize_uv(mesh, cfg.tex_res)
+    partial_hi, known_hi = unwrap(buffers, fit.camera, raster, min_cos=cfg.min_cos)
+    res = model.res
+    partial, known = downsample_partial(partial_hi, known_hi, res)
+    layout = face_model.face_mask_texture(res)
+    known &= layout
+    lap("unwrap")
+    if not known.any():
+        raise ReconstructError("no texel of the face is visible in the photo after the fit")
+
+    maps_k = outputs.complete_maps(model, partial, known, layout, cfg)
+    mean, std = posterior_stats(maps_k)
+    lap("complete")
+
+    region_hi = raster.covered | known_hi
+    final = outputs.export_maps(mean, partial_hi, known_hi,
+                                region_hi, cfg.tex_res, res)  # fmt: skip
+    from envmaps import DEFAULT_FOLDER
+
+    std_maps = None
+    if cfg.samples > 1:
+        std_maps = {n: std[..., a:b] for n, (a, b) in MAP_CHANNELS.items()}
+    files = export.write_all(out, mesh, final, std_maps, known_mask=known_hi, camera=fit.camera,
+                             envmap_path=DEFAULT_FOLDER / f"{cfg.relight_envmap}.exr")  # fmt: skip
+    lap("export")
+    renders = outputs.write_renders(out, photo, fit, mesh, final, partial_hi, known_hi,
+                                    region_hi, std if cfg.samples > 1 else None, cfg)  # fmt: skip
+    lap("render")
+    record = {
+        "photo": str(photo.path),
+        "photo_size": [w, h],
+        "photo_notes": photo.notes,
+        "detector_score": float(face.score),
+        "face_box": [float(v) for v in box],
+        "fit": fit.to_json(),
+        "model": {"checkpoint": str(cfg.checkpoint or "default"), "res": res},
+        "unwrap": {
+            "tex_res": cfg.tex_res,
+            "min_cos": cfg.min_cos,
+            "observed_share_of_face": float(known_hi[region_hi].mean()),
+            "known_fraction_rule": KNOWN_FRACTION,
+        },
+        "completion": {"algorithm": cfg.algorithm, "samples": cfg.samples, "seed": cfg.seed},
+        "files": sorted([*files, *renders]),
+        "stage_seconds": seconds,
+        "warnings": warnings,
+    }
+    (out / "fit.json").write_text(json.dumps(record, indent=1) + "\n")
+    return FaceResult(out, float(fit.landmark_error_px), seconds, warnings)
+
+
+@dataclass
+class RunSummary:
+    """What :func:`reconstruct` did: the faces written and the photos that failed (why)."""
+
+    written: list[FaceResult] = field(default_factory=list)
+    failed: dict[str, str] = field(default_factory=dict)
+
+
+def _select_faces(faces: list, all_faces: bool) -> list[tuple[int | None, object]]:
+    """The largest face (by box area; index None), or every face largest first (0, 1, ...)."""
+
+    def area(face) -> float:
+        x0, y0, x1, y1 = np.asarray(face.box, float)
+        return (x1 - x0) * (y1 - y0)
+
+    order = sorted(faces, key=area, reverse=True)
+    if not all_faces:
+        return [(None, order[0])]
+    return list(enumerate(order))
+
+
+def _scaled_face(face, scale: float):
+    """A face detected on the fitting copy, in the full photo's pixels."""
+    from datagen.face_detect import Face
+
+    if scale == 1.0:
+        return face
+    return Face(np.asarray(face.box) / scale, face.score, np.asarray(face.landmarks) / scale)
+
+
+def check_config(cfg: ReconstructConfig, out: Path) -> None:
+    """Refuse bad options before any work (ValueError naming the option)."""
+    from uvmaps.image_io import output_folder_problem
+
+    if cfg.samples < 1:
+        raise ValueError(f"--samples must be at least 1, got {cfg.samples}")
+    if cfg.tex_res < 16 or cfg.tex_res > 8192:
+        raise ValueError(f"--tex-res must lie in [16, 8192], got {cfg.tex_res}")
+    if not 0.0 <= cfg.min_cos < 1.0:
+        raise ValueError(f"--min-cos must lie in [0, 1), got {cfg.min_cos}")
+    if cfg.max_fit_side < 64:
+        raise ValueError(f"--max-fit-side must be at least 64, got {cfg.max_fit_side}")
+    if cfg.threads is not None and cfg.threads < 1:
+        raise ValueError(f"--threads must be at least 1, got {cfg.threads}")
+    if cfg.render_spp < 1 or cfg.turntable_frames < 0:
+        raise ValueError("--render-spp must be at least 1 and --turntable-frames at least 0")
+    from envmaps import DEFAULT_FOLDER
+
+    for name in (cfg.relight_envmap, *cfg.preview_envmaps):
+        if not (DEFAULT_FOLDER / f"{name}.exr").is_file():
+            raise ValueError(f"{name}: not a shipped environment map (see envmaps/README.md)")
+    problem = output_folder_problem(out)
+    if problem:
+        raise ValueError(f"--out {out}: {problem}")
+    from relightify.inpaint import algorithm as sampler_module
+
+    try:
+        sampler_module(cfg.algorithm)
+    except (KeyError, ValueError) as err:
+        raise ValueError(f"--algorithm {cfg.algorithm}: {err}") from None
+
+
+def reconstruct(
+    photos: list[Path], out: Path, cfg: ReconstructConfig, *, model=None, detector=None,
+    progress: bool = True,
+) -> RunSummary:  # fmt: skip
+    """Reconstruct every face asked for in every photo into ``out/<photo stem>[_face<i>]``.
+
+    A photo that fails (unreadable, no face, a fit that sees nothing) is named in the
+    summary and the others go on; each folder is written as ``.<name>.partial`` and renamed
+    when complete. ``model`` and ``detector`` override the checkpoint and dlib."""
+    import torch
+    from tqdm import tqdm
+
+    from datagen.face_detect import DlibDetector, LandmarkError
+    from relightify.devices import torch_device
+    from relightify.reconstruct.photo import PhotoError, fitting_image, list_photos, read_photo
+
+    check_config(cfg, out)
+    device = torch_device(cfg.device)
+    paths = list_photos(photos)
+    if cfg.threads is not None:
+        torch.set_num_threads(cfg.threads)
+    if model is None:
+        from relightify.model import DEFAULT_CHECKPOINT, LatentModel
+
+        model = LatentModel.from_checkpoint(cfg.checkpoint or DEFAULT_CHECKPOINT)
+    model = model.to(device).eval()
+    detector = detector if detector is not None else DlibDetector()
+    out.mkdir(parents=True, exist_ok=True)
+    summary = RunSummary()
+    stems: dict[str, int] = {}
+    for path in tqdm(paths, desc="reconstruct", unit="photo", disable=not progress):
+        stem_count = stems.get(path.stem, 0)
+        stems[path.stem] = stem_count + 1
+        try:
+            photo = read_photo(path)
+            small, scale = fitting_image(photo.image, cfg.max_fit_side)
+            t0 = time.perf_counter()
+            faces = detector.detect(small)
+            detect_seconds = time.perf_counter() - t0
+            if not faces:
+                raise ReconstructError(f"{path}: no face found")
+            for index, face in _select_faces(faces, cfg.all_faces):
+                name = _output_name(path, index)
+                if stem_count:
+                    name = f"{name}_{stem_count}"
+                final = out / name
+                if final.exists() and not cfg.overwrite:
+                    raise ReconstructError(f"{final} exists (pass --overwrite to replace it)")
+                tmp = out / f".{name}.partial"
+                if tmp.exists():
+                    shutil.rmtree(tmp)
+                tmp.mkdir()
+                try:
+                    result = reconstruct_face(photo, _scaled_face(face, scale), model, cfg, tmp)
+                    result.stage_seconds = {"detect": round(detect_seconds, 3),
+                                            **result.stage_seconds}  # fmt: skip
+                    _add_detect_time(tmp / "fit.json", detect_seconds, scale)
+                    _finish_folder(tmp, final, cfg.overwrite)
+                except BaseException:
+                    shutil.rmtree(tmp, ignore_errors=True)
+                    raise
+                result.folder = final
+                for warning in result.warnings:
+                    tqdm.write(f"relightify.reconstruct: warning: {name}: {warning}")
+                summary.written.append(result)
+        except (PhotoError, LandmarkError, ReconstructError) as err:
+            message = str(err) if str(path) in str(err) else f"{path}: {err}"
+            summary.failed[str(path)] = message
+            tqdm.write(f"relightify.reconstruct: error: {message}")
+    return summary
+
+
+def _add_detect_time(fit_json: Path, seconds: float, scale: float) -> None:
+    record = json.loads(fit_json.read_text())
+    record["stage_seconds"] = {"detect": round(seconds, 3), **record["stage_seconds"]}
+    record["fitting_scale"] = scale
+    fit_json.write_text(json.dumps(record, indent=1) + "\n")

@@ -1,0 +1,62 @@
+"""Views of a reconstruction: the fitted mesh's buffers in a photo, textured views, relit
+renders, and cameras turned about the head.
+
+A "textured view" shows the completed texture T as it is (T is the face's appearance under
+the photo's light, so it needs no shading): one ray per pixel centre finds the mesh's UV there
+(Mitsuba's ray intersection, :func:`datagen.camera.ray_buffers`) and the texture is sampled
+bilinearly. A "relit render" is Mitsuba's path tracer on the reflectance maps (Ad, As, N) under
+an environment map (:func:`datagen.camera.render_camera`), camera-encoded as T is.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from datagen.camera import Camera, CameraRender, ray_buffers
+from datagen.mesh import MeshData
+from datagen.scene import mitsuba_mesh
+from mitsuba_backend import load_mitsuba
+from relightify.reconstruct.unwrap import bilinear
+
+__all__ = ["geometry_buffers", "textured_view", "turned_camera"]
+
+
+def geometry_buffers(mesh: MeshData, camera: Camera, image: np.ndarray | None = None):
+    """The mesh's per-pixel triangle, UV and depth through ``camera`` (one ray per pixel
+    centre), as a :class:`datagen.camera.CameraRender` holding ``image`` (the photo)."""
+    mi = load_mitsuba()
+    scene = mi.load_dict({"type": "scene", "face": mitsuba_mesh(mi, mesh), "sensor":
+                          camera.sensor(1)})  # fmt: skip
+    triangle, uv, depth = ray_buffers(mi, scene, camera)
+    if image is None:
+        image = np.zeros((camera.height, camera.width, 3), np.float32)
+    return CameraRender(image, triangle, uv, depth)
+
+
+def textured_view(
+    mesh: MeshData, texture: np.ndarray, camera: Camera, background: np.ndarray | float = 1.0
+) -> np.ndarray:
+    """The mesh with ``texture`` (R, R, C) in [0, 1] (row 0 at v = 1) seen through ``camera``,
+    over ``background`` (an (H, W, C) image, or a grey level): (H, W, C) float32."""
+    buffers = geometry_buffers(mesh, camera)
+    h, w = buffers.triangle.shape
+    res_y, res_x = texture.shape[:2]
+    covered = buffers.covered
+    uv = buffers.uv[covered].astype(np.float64)
+    colours = bilinear(texture.astype(np.float64), uv[:, 0] * res_x, (1.0 - uv[:, 1]) * res_y)
+    if np.isscalar(background):
+        out = np.full((h, w, texture.shape[2]), float(background), np.float32)
+    else:
+        out = np.array(background, np.float32, copy=True)
+    out[covered] = colours
+    return out
+
+
+def turned_camera(camera: Camera, centre: np.ndarray, yaw_deg: float) -> Camera:
+    """``camera`` after the head turns by ``yaw_deg`` about the model's vertical axis (+Y)
+    through ``centre`` (world points X seen as Ry (X - c) + c); the camera keeps its image."""
+    a = np.radians(yaw_deg)
+    ry = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+    R, t, c = (np.asarray(v, np.float64) for v in (camera.R, camera.t, centre))
+    return Camera(np.asarray(camera.K), R @ ry, R @ (c - ry @ c) + t, camera.width,
+                  camera.height)  # fmt: skip

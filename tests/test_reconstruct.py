@@ -1,0 +1,254 @@
+"""relightify.reconstruct end to end on synthetic photos of a known face (a tiny untrained
+model; landmarks from a stand-in detector that projects the true landmark vertices, so no
+dlib is needed), and the awkward photos a user's folder holds."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from PIL import Image
+from scipy.ndimage import binary_erosion
+
+from datagen.camera import Camera, render_camera
+from datagen.face_detect import Face
+from datagen.face_model import FaceModel, FaceParams
+from datagen.uv_bake import SkinMaps
+from datagen.uv_raster import rasterize_uv
+from relightify.reconstruct.photo import PhotoError, fitting_image, read_photo
+from relightify.reconstruct.pipeline import (
+    ReconstructConfig,
+    blend_texture,
+    downsample_partial,
+    face_submesh,
+    reconstruct,
+)
+from relightify.reconstruct.unwrap import unwrap
+from relightify.reconstruct.views import geometry_buffers, turned_camera
+from uvmaps.conventions import camera_encode
+
+SIZE = 160
+
+
+def _skin(res: int = 64) -> SkinMaps:
+    """A diffuse albedo with structure (a colour ramp in u and v), so that a misplaced unwrap
+    shows in the PSNR."""
+    v, u = np.meshgrid(np.linspace(1, 0, res), np.linspace(0, 1, res), indexing="ij")
+    ad = np.stack([0.25 + 0.4 * u, 0.2 + 0.3 * v, 0.15 + 0.1 * u * v], -1).astype(np.float32)
+    spec = np.full((res, res, 1), 0.03, np.float32)
+    normals = np.zeros((res, res, 3), np.float32)
+    normals[..., 2] = 1.0
+    return SkinMaps(ad, spec, normals)
+
+
+class TrueLandmarks:
+    """A detector that returns each face's true landmark vertices projected by the camera."""
+
+    name = "true landmarks"
+
+    def __init__(self, faces: list[tuple[np.ndarray, Camera]]) -> None:
+        self.faces = faces
+
+    def detect(self, image: np.ndarray) -> list[Face]:
+        out = []
+        for vertices, camera in self.faces:
+            pts = camera.project(vertices[FaceModel.default().landmark_vertices])
+            box = np.r_[pts.min(0), pts.max(0)]
+            out.append(Face(box, 1.0, pts))
+        return out
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    """A known face photographed at 20 degrees of yaw under uniform light, as a PNG."""
+    model = FaceModel.default()
+    params = FaceParams.sample(model, np.random.default_rng(3))
+    mesh = face_submesh(model.params_mesh(params))
+    centre = mesh.vertices.mean(0)
+    a = np.radians(20.0)
+    eye = centre + 0.6 * np.array([np.sin(a), 0.0, np.cos(a)])
+    camera = Camera.look_at(tuple(eye), tuple(centre), fov_x_deg=28.0, width=SIZE, height=SIZE)
+    env = np.ones((16, 32, 3), np.float32)
+    render = render_camera(mesh, _skin(), env, camera, spp=16, max_depth=2)
+    photo = (np.clip(camera_encode(render.image), 0, 1) * 255 + 0.5).astype(np.uint8)
+    folder = tmp_path_factory.mktemp("photos")
+    Image.fromarray(photo).save(folder / "face.png")
+    return {"mesh": mesh, "camera": camera, "render": render, "folder": folder,
+            "vertices": model.vertices(params.identity, params.expression)}  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def tiny_model():
+    from relightify.model import LatentModel
+
+    return LatentModel.random("tiny")
+
+
+def _cfg(**kw) -> ReconstructConfig:
+    base = dict(tex_res=64, render_spp=2, turntable_frames=2, threads=1)
+    return ReconstructConfig(**{**base, **kw})
+
+
+def test_unwrap_through_the_fitted_mesh_matches_the_true_one(scene) -> None:
+    """The fit's mesh and camera unwrap the photo as the true mesh and camera do: the texels
+    both observe agree (PSNR), the masks mostly coincide, and every observed texel lies on a
+    triangle the renderer's own visibility buffer shows."""
+    from relightify.reconstruct.fit import fit_landmarks
+
+    model = FaceModel.default()
+    photo = read_photo(scene["folder"] / "face.png")
+    image = photo.image.astype(np.float32) / 255.0
+    face = TrueLandmarks([(scene["vertices"], scene["camera"])]).detect(photo.image)[0]
+    fit = fit_landmarks(model, face.landmarks, SIZE, SIZE)
+    assert abs(fit.yaw - 20.0) < 5.0
+    fitted = face_submesh(model.mesh(fit.identity, fit.expression))
+    res = 64
+    tex_f, known_f = unwrap(geometry_buffers(fitted, fit.camera, image), fit.camera,
+                            rasterize_uv(fitted, res))  # fmt: skip
+    true_raster = rasterize_uv(scene["mesh"], res)
+    truth_buffers = geometry_buffers(scene["mesh"], scene["camera"], image)
+    tex_t, known_t = unwrap(truth_buffers, scene["camera"], true_raster)
+    both = known_f & known_t
+    iou = both.sum() / (known_f | known_t).sum()
+    assert iou > 0.75, iou
+    # Away from the edges of the observed region (eye and mouth openings, the silhouette, where
+    # a texel of the fitted mesh may see another surface or the background): measured 31 dB
+    # two texels in, 22 dB with the edges.
+    inner = binary_erosion(both, iterations=2)
+    mse = np.mean((tex_f[inner] - tex_t[inner]) ** 2)
+    psnr = 10 * np.log10(1.0 / mse)
+    assert psnr > 27.0, psnr
+    # Visibility against the path tracer's own buffers (``render_camera``'s depth): an observed
+    # texel lies on the surface the photo's pixel there shows (within 5 mm).
+    render = scene["render"]
+    xy, z = scene["camera"].project_with_depth(true_raster.position[known_t])
+    col = np.clip(xy[:, 0].astype(int), 0, SIZE - 1)
+    row = np.clip(xy[:, 1].astype(int), 0, SIZE - 1)
+    on_surface = np.abs(render.depth[row, col] - z) < 0.005
+    assert on_surface.mean() > 0.98, on_surface.mean()
+
+
+def test_reconstruct_writes_every_output(scene, tiny_model, tmp_path) -> None:
+    det = TrueLandmarks([(scene["vertices"], scene["camera"])])
+    out = tmp_path / "out"
+    summary = reconstruct([scene["folder"]], out, _cfg(samples=2), model=tiny_model,
+                          detector=det, progress=False)  # fmt: skip
+    assert not summary.failed and len(summary.written) == 1
+    folder = out / "face"
+    names = {p.name for p in folder.iterdir()}
+    need = {"mesh.obj", "mesh.mtl", "face.glb", "scene.xml", "fit.json", "known_mask.png",
+            "render_input_view.png", "render_yaw30.png", "render_relit.png", "preview.png",
+            "turntable.gif", "texture.png", "texture.exr", "diffuse_albedo.png",
+            "specular_albedo.exr", "normals.png", "texture_std.png", "normals_std.exr"}  # fmt: skip
+    assert need <= names
+    record = json.loads((folder / "fit.json").read_text())
+    assert set(record["files"]) <= names
+    assert record["fit"]["landmark_error_px"] < 3.0
+    assert set(record["stage_seconds"]) >= {"detect", "fit", "unwrap", "complete", "export"}
+    assert Image.open(folder / "render_input_view.png").size == (SIZE, SIZE)
+    assert Image.open(folder / "texture.png").size == (64, 64)
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no partial folder
+
+
+def test_no_face_several_faces_and_an_existing_folder(scene, tiny_model, tmp_path) -> None:
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    src = scene["folder"] / "face.png"
+    (photos / "a.png").write_bytes(src.read_bytes())
+    (photos / "b.png").write_bytes(src.read_bytes())
+    (photos / "c.jpg").write_text("not an image")
+    real = (scene["vertices"], scene["camera"])
+    # A second, smaller face: the same one seen from farther away (its landmarks shrink).
+    k = np.array(scene["camera"].K, float)
+    k[0, 0] *= 0.5
+    k[1, 1] *= 0.5
+    far = Camera(k, scene["camera"].R, scene["camera"].t, SIZE, SIZE)
+
+    class Some(TrueLandmarks):
+        def detect(self, image):
+            return [] if image.shape[0] != SIZE else super().detect(image)
+
+    out = tmp_path / "out"
+    det = Some([(scene["vertices"], far), real])
+    summary = reconstruct([photos], out, _cfg(turntable_frames=0), model=tiny_model,
+                          detector=det, progress=False)  # fmt: skip
+    assert sorted(p.name for p in out.iterdir()) == ["a", "b"]
+    assert list(summary.failed) == [str(photos / "c.jpg")]
+    assert "c.jpg" in summary.failed[str(photos / "c.jpg")]
+    # The largest face by default: the fitted camera is the near one (landmarks span more).
+    fit = json.loads((out / "a" / "fit.json").read_text())
+    assert fit["face_box"][2] - fit["face_box"][0] > 0.3 * SIZE  # the far one: 0.18
+    # A second run refuses the folders that exist, and writes nothing.
+    again = reconstruct([photos / "a.png"], out, _cfg(turntable_frames=0), model=tiny_model,
+                        detector=det, progress=False)  # fmt: skip
+    assert "exists" in again.failed[str(photos / "a.png")]
+    # --all-faces: one folder per face, largest first.
+    out2 = tmp_path / "all"
+    reconstruct([photos / "a.png"], out2, _cfg(turntable_frames=0, all_faces=True),
+                model=tiny_model, detector=det, progress=False)  # fmt: skip
+    assert sorted(p.name for p in out2.iterdir()) == ["a_face0", "a_face1"]
+    small = json.loads((out2 / "a_face1" / "fit.json").read_text())
+    assert any("under 64" in w for w in small["warnings"])
+    # No face: the photo is named, nothing is written for it.
+    none = reconstruct([photos / "a.png"], tmp_path / "none", _cfg(), model=tiny_model,
+                       detector=Some([]), progress=False)  # fmt: skip
+    assert "no face" in none.failed[str(photos / "a.png")]
+    assert not list((tmp_path / "none").iterdir())
+
+
+def test_awkward_photos_read_upright_rgb_uint8(tmp_path) -> None:
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 256, (40, 60, 3), dtype=np.uint8)
+    Image.fromarray(rgb).save(tmp_path / "rgb.png")
+    Image.fromarray(rgb[..., 0]).save(tmp_path / "grey.png")
+    rgba = np.concatenate([rgb, np.full((40, 60, 1), 0, np.uint8)], -1)
+    Image.fromarray(rgba).save(tmp_path / "clear.png")
+    deep = rgb[..., 1].astype(np.uint16) * 257
+    Image.fromarray(deep).save(tmp_path / "deep.png")
+    exif = Image.Exif()
+    exif[0x0112] = 6  # rotated 90 degrees clockwise for display
+    Image.fromarray(rgb).save(tmp_path / "turned.jpg", exif=exif, quality=95)
+    assert np.array_equal(read_photo(tmp_path / "rgb.png").image, rgb)
+    grey = read_photo(tmp_path / "grey.png").image
+    assert grey.shape == (40, 60, 3) and np.array_equal(grey[..., 2], rgb[..., 0])
+    assert (read_photo(tmp_path / "clear.png").image == 255).all()  # transparent -> white
+    assert np.array_equal(read_photo(tmp_path / "deep.png").image[..., 0], rgb[..., 1])
+    turned = read_photo(tmp_path / "turned.jpg")
+    assert turned.image.shape == (60, 40, 3) and any("EXIF" in n for n in turned.notes)
+    (tmp_path / "bad.png").write_bytes(b"\x89PNG\r\n\x1a\n truncated")
+    with pytest.raises(PhotoError, match=r"bad\.png"):
+        read_photo(tmp_path / "bad.png")
+    small, s = fitting_image(np.zeros((3000, 1500, 3), np.uint8), 1000)
+    assert small.shape == (1000, 500, 3) and s == pytest.approx(1 / 3)
+
+
+def test_downsample_and_blend_have_their_closed_forms() -> None:
+    partial = np.arange(16 * 16 * 1, dtype=np.float64).reshape(16, 16, 1)
+    known = np.zeros((16, 16), bool)
+    known[:4, :4] = True
+    known[4:8, :3] = True  # 12 of 16 sub-texels of the next texel: 0.75, known
+    known[8:12, :2] = True  # 8 of 16: not known
+    lo, lo_known = downsample_partial(partial, known, 4)
+    assert lo_known[0, 0] and lo_known[1, 0] and not lo_known[2, 0]
+    assert lo[0, 0, 0] == pytest.approx(partial[:4, :4].mean())
+    assert lo[1, 0, 0] == pytest.approx(partial[4:8, :3].mean())
+    photo = np.ones((32, 32, 1))
+    completion = np.zeros((32, 32, 1))
+    mask = np.zeros((32, 32), bool)
+    mask[:, :16] = True
+    out = blend_texture(photo, mask, completion, band_px=4.0)
+    assert out[0, 0, 0] == 1.0 and out[0, 16, 0] == 0.0  # photo deep inside, completion outside
+    ramp = out[0, 12:16, 0]
+    assert np.all(np.diff(ramp) < 0) and 0 < ramp[-1] < ramp[0] <= 1  # no step at the edge
+
+
+def test_turned_camera_equals_a_camera_orbiting_the_head() -> None:
+    centre = np.array([0.0, 0.1, 0.05])
+    cam = Camera.look_at(tuple(centre + np.array([0, 0, 0.6])), tuple(centre))
+    a = np.radians(30.0)
+    orbit = Camera.look_at(tuple(centre + 0.6 * np.array([-np.sin(a), 0, np.cos(a)])),
+                           tuple(centre))  # fmt: skip
+    points = centre + np.random.default_rng(0).normal(0, 0.05, (10, 3))
+    assert np.allclose(turned_camera(cam, centre, 30.0).project(points), orbit.project(points),
+                       atol=1e-6)  # fmt: skip
