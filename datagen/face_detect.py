@@ -10,7 +10,9 @@ face detector with its 68-point shape predictor; another detector only has to pr
 ``detect``.
 
 Used at build time on a render of the face model (:mod:`datagen.face_landmarks`) and, later,
-on photos. Needs the ``faces`` extra (``dlib-bin``, ``face-recognition-models``).
+on photos. :class:`FaceEmbedder` maps the best face of an image to dlib's 128-d
+face-recognition descriptor (L2 distance under :data:`SAME_PERSON_DISTANCE` = 0.6: the same
+person, by dlib's threshold). Needs the ``faces`` extra (``dlib-bin``, ``face-recognition-models``).
 
 Licence: dlib's 68-point model (``shape_predictor_68_face_landmarks.dat``, shipped by
 ``face-recognition-models``) is trained on the iBUG 300-W data set (Sagonas et al., 2013), whose
@@ -29,14 +31,22 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 __all__ = [
+    "SAME_PERSON_DISTANCE",
     "DlibDetector",
     "Face",
+    "FaceEmbedder",
     "LandmarkDetector",
     "LandmarkError",
     "best_face",
     "detect_landmarks",
+    "embedding_distance",
+    "model_path",
+    "recognition_model_path",
     "shape_predictor_path",
 ]
+
+SAME_PERSON_DISTANCE = 0.6
+"""dlib's threshold: two face descriptors closer than this (L2) are taken as one person."""
 
 _FACES_EXTRA = "install the 'faces' extra: pip install dlib-bin face-recognition-models"
 
@@ -65,16 +75,26 @@ class LandmarkDetector(Protocol):
         ...
 
 
-def shape_predictor_path() -> Path:
-    """dlib's 68-point model file inside the ``face_recognition_models`` package."""
+def model_path(name: str) -> Path:
+    """A model file (``name``) inside the ``face_recognition_models`` package, located from
+    its import spec (importing the package itself needs ``pkg_resources``)."""
     spec = importlib.util.find_spec("face_recognition_models")
     if spec is None or not spec.submodule_search_locations:
         raise LandmarkError(_FACES_EXTRA)
-    path = Path(next(iter(spec.submodule_search_locations))) / "models"
-    path = path / "shape_predictor_68_face_landmarks.dat"
+    path = Path(next(iter(spec.submodule_search_locations))) / "models" / name
     if not path.is_file():
-        raise LandmarkError(f"{path}: dlib's 68-point shape predictor is missing")
+        raise LandmarkError(f"{path}: dlib's model file is missing")
     return path
+
+
+def shape_predictor_path() -> Path:
+    """dlib's 68-point model file inside the ``face_recognition_models`` package."""
+    return model_path("shape_predictor_68_face_landmarks.dat")
+
+
+def recognition_model_path() -> Path:
+    """dlib's face-recognition ResNet (128-d descriptors) inside ``face_recognition_models``."""
+    return model_path("dlib_face_recognition_resnet_model_v1.dat")
 
 
 def _check_image(image: np.ndarray) -> np.ndarray:
@@ -151,3 +171,53 @@ def detect_landmarks(
     best-scoring face in an sRGB uint8 image (H, W, 3), and that face's detector score."""
     face = best_face(image, detector)
     return face.landmarks, face.score
+
+
+class FaceEmbedder:
+    """dlib's face-recognition ResNet on the 68-point shape of the best face of an image.
+
+    ``embed(image)``: the (128,) float64 descriptor of the best-scoring face (dlib's
+    :func:`best_face` rule) of an sRGB uint8 image (H, W, 3), or None when no face is found.
+    Two descriptors of one person lie under :data:`SAME_PERSON_DISTANCE` apart (L2).
+    ``jitter``: dlib's ``num_jitters`` (random crops averaged; 0 is the plain descriptor).
+    The landmarks come from ``detector`` (:class:`DlibDetector` unless given); the models
+    load on first use."""
+
+    def __init__(self, detector: LandmarkDetector | None = None, jitter: int = 0,
+                 model_path: Path | None = None) -> None:  # fmt: skip
+        self.detector = detector if detector is not None else DlibDetector()
+        self.jitter = int(jitter)
+        self.model_path = model_path
+        self._net = None
+
+    def _load(self):
+        if self._net is None:
+            try:
+                import dlib
+            except ImportError as err:
+                raise LandmarkError("install the 'faces' extra: pip install dlib-bin") from err
+            path = self.model_path or recognition_model_path()
+            self._net = dlib.face_recognition_model_v1(str(path))
+        return self._net
+
+    def embed(self, image: np.ndarray) -> np.ndarray | None:
+        import dlib
+
+        image = _check_image(image)
+        net = self._load()
+        faces = self.detector.detect(image)
+        if not faces:
+            return None
+        face = faces[int(np.argmax([f.score for f in faces]))]
+        # Back to dlib's pixel indexing (centres at integers, boxes of inclusive pixels).
+        x0, y0, x1, y1 = (round(float(v)) for v in face.box)
+        points = [
+            dlib.point(round(float(x) - 0.5), round(float(y) - 0.5)) for x, y in face.landmarks
+        ]
+        shape = dlib.full_object_detection(dlib.rectangle(x0, y0, x1 - 1, y1 - 1), points)
+        return np.asarray(net.compute_face_descriptor(image, shape, self.jitter), np.float64)
+
+
+def embedding_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """L2 distance of two (128,) face descriptors (same person under 0.6, dlib's rule)."""
+    return float(np.linalg.norm(np.asarray(a, np.float64) - np.asarray(b, np.float64)))
