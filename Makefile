@@ -3,7 +3,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.setup-stamp
 
-.PHONY: setup demo demo-bake test test-slow lint format bench envmaps face-model clean
+.PHONY: setup demo demo-bake dataset-compact train-compact test test-slow lint format bench envmaps face-model clean
 
 $(STAMP): pyproject.toml scripts/setup.sh
 	bash scripts/setup.sh
@@ -15,6 +15,14 @@ setup: $(STAMP)
 demo: $(STAMP)
 	$(PY) -m datagen.render_uv --envmaps envmaps/ --out data/default
 	$(PY) -m datagen.preview data/default
+
+# The shipped checkpoint's dataset (800 subjects x 4 maps at 64 px; the evaluation's default
+# --data), and its whole training chain (scripts/train_compact.sh; checkpoints/compact_default).
+dataset-compact: $(STAMP)
+	$(PY) -m datagen.render_uv --envmaps envmaps/ --out data/compact --num-subjects 800 --res 64 --workers 2
+
+train-compact: $(STAMP)
+	bash scripts/train_compact.sh
 
 # A single UV-space render of one default face (seconds), into out/demo/.
 demo-bake: $(STAMP)

@@ -152,8 +152,8 @@ def read_manifest(dataset: Path) -> dict:
     path = Path(dataset) / "manifest.json"
     if not path.is_file():
         raise ProtocolError(
-            f"{path}: no manifest.json; build the dataset first (make demo, or python -m "
-            "datagen.render_uv --envmaps envmaps/ --out data/default)"
+            f"{path}: no manifest.json; build the dataset first (make dataset-compact builds "
+            "data/compact, the shipped checkpoint's dataset, in about 15 minutes)"
         )
     from relightify.data import read_manifest as read_json_object
 

@@ -46,8 +46,10 @@ __all__ = [
 
 @dataclass
 class EvalConfig:
-    data: Path = Path("data/default")
-    """Dataset folder (``datagen.render_uv``); its test split is never seen in training."""
+    data: Path = Path("data/compact")
+    """Dataset folder (``datagen.render_uv``) of the checkpoint's training: its test split's
+    subjects and maps were never seen in training (``make dataset-compact`` builds the
+    shipped checkpoint's)."""
     checkpoint: Path | None = None
     """A ``model.safetensors``; default: the shipped compact checkpoint."""
     out: Path | None = None
@@ -117,7 +119,7 @@ def _key(value) -> str:
     return hashlib.sha256(json.dumps(value, sort_keys=True, default=str).encode()).hexdigest()[:12]
 
 
-def _checkpoint_digest(path: Path) -> str:
+def _file_digest(path: Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
@@ -156,7 +158,10 @@ class Evaluation:
 
         layout = FaceModel.default().face_mask_texture(res)
         self.context = M.Context(mean_maps, layout, self.model, cfg.quick, cfg.repaint_levels)
-        root = cfg.cache / f"protocol-{self.protocol.key()}"
+        # The inputs depend on the dataset as much as on the protocol: two datasets share
+        # sample ids (subject index and map slot) but not their subjects' maps or lighting.
+        dataset = _file_digest(Path(cfg.data) / "manifest.json")[:12]
+        root = cfg.cache / f"protocol-{self.protocol.key()}-{dataset}"
         if cfg.uvdb is not None:
             from evaluation.uvdb import load_uvdb
 
@@ -164,7 +169,7 @@ class Evaluation:
             self.records = [{"id": inputs.sample_id} for inputs in self.uvdb]
             root = cfg.cache / f"uvdb-{_key([str(cfg.uvdb.resolve()), res])}"
         self.input_dir = root / "inputs"
-        ckpt = _checkpoint_digest(checkpoint) if self.model is not None else None
+        ckpt = _file_digest(checkpoint) if self.model is not None else None
         self.method_dirs = {
             m: root / f"{m}-{_key([m, ckpt, cfg.quick, cfg.repaint_levels, cfg.seed, cfg.data])}"
             for m in cfg.methods

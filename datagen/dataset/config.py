@@ -22,12 +22,12 @@ class RenderUVConfig:
     """Folder of lat-long HDR environment maps (.exr, .hdr)."""
     out: Path = Path("data/default")
     """Output folder."""
-    num_subjects: int = 200
+    num_subjects: int = 100
     """Faces drawn from the embedded model (ignored with --subjects, which uses all)."""
     per_subject: int = 4
     """Environment maps (samples) per subject."""
-    res: int = 128
-    """Square UV size of every map."""
+    res: int = 64
+    """Square UV size of every map (64: the compact model's resolution)."""
     spp: int = 64
     """Samples per texel."""
     max_depth: int = 3

@@ -58,10 +58,13 @@ def export_maps(mean, partial_hi, known_hi, region_hi, tex_res: int, res: int) -
     return out
 
 
-def relit_render(mesh, maps: dict, camera, envmap_name: str, spp: int) -> np.ndarray:
+def relit_render(
+    mesh, maps: dict, camera, envmap_name: str, spp: int, background: np.ndarray | None = None
+) -> np.ndarray:
     """Mitsuba's render of the reflectance maps under a shipped map (normalised to mean
     radiance 1, as the dataset's maps are) from ``camera``, camera-encoded as the texture is:
-    (H, W, 3) in [0, 1]."""
+    (H, W, 3) in [0, 1]; with ``background`` (an (H, W, 3) image in [0, 1]), the face is
+    composited over it instead of over the environment."""
     from datagen.camera import render_camera
     from datagen.uv_bake import SkinMaps
     from envmaps import DEFAULT_FOLDER, normalise_exposure, read_envmap
@@ -73,7 +76,10 @@ def relit_render(mesh, maps: dict, camera, envmap_name: str, spp: int) -> np.nda
     )
     env = normalise_exposure(read_envmap(DEFAULT_FOLDER / f"{envmap_name}.exr"))
     render = render_camera(mesh, skin, env, camera, spp=spp)
-    return camera_encode(render.image)
+    image = camera_encode(render.image)
+    if background is not None:
+        image = np.where(render.covered[..., None], image, background)
+    return image
 
 
 def write_renders(
@@ -96,7 +102,7 @@ def write_renders(
     write_png(out / "render_input_view.png", input_view)
     yaw30 = textured_view(mesh, texture, turned_camera(fit.camera, centre, 30.0), 1.0)
     write_png(out / "render_yaw30.png", yaw30)
-    relit = relit_render(mesh, final, fit.camera, cfg.relight_envmap, cfg.render_spp)
+    relit = relit_render(mesh, final, fit.camera, cfg.relight_envmap, cfg.render_spp, image)
     write_png(out / "render_relit.png", relit)
     names += ["render_input_view.png", "render_yaw30.png", "render_relit.png"]
 

@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# The shipped checkpoint's whole chain (checkpoints/compact_default/README.md): its dataset, the
+# autoencoders, the diffusion UNet. Idempotent: each step resumes where it stopped.
+#   bash scripts/train_compact.sh            # DATA=data/compact, runs under out/
+# Timings go to out/<step>.time (GNU time -v) beside each step's own logs.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PY:-.venv/bin/python}
+DATA=${DATA:-data/compact}
+AE=${AE:-out/compact_ae_v3}
+LDM=${LDM:-out/compact_ldm_v3}
+THREADS=${THREADS:-2}
+TIME=(/usr/bin/time -v)
+command -v /usr/bin/time >/dev/null 2>&1 || TIME=()
+mkdir -p out
+
+# 800 subjects x 4 maps rendered at the model's 64 px (the compact preset trains on 64 x 64).
+"${TIME[@]}" -o out/dataset.time "$PY" -m datagen.render_uv --envmaps envmaps/ --out "$DATA" \
+    --num-subjects 800 --res 64 --workers 2
+"${TIME[@]}" -o out/autoencoders.time "$PY" -m relightify.train autoencoders --data "$DATA" \
+    --out "$AE" --threads "$THREADS" --mirror-augment 0.5 --keep-best-autoencoders
+"${TIME[@]}" -o out/diffusion.time "$PY" -m relightify.train diffusion --data "$DATA" \
+    --autoencoders "$AE" --out "$LDM" --threads "$THREADS" --mirror-augment 0.5
+echo "train_compact: done; the candidate checkpoint is $LDM/model_best.safetensors"
