@@ -160,7 +160,9 @@ class Evaluation:
         self.context = M.Context(mean_maps, layout, self.model, cfg.quick, cfg.repaint_levels)
         # The inputs depend on the dataset as much as on the protocol: two datasets share
         # sample ids (subject index and map slot) but not their subjects' maps or lighting.
-        dataset = _file_digest(Path(cfg.data) / "manifest.json")[:12]
+        # Keyed by the manifest's config and samples, not its bytes (its code_version stamp
+        # changes whenever a finished dataset is re-merged at another commit).
+        dataset = _key([self.manifest.get("config"), self.manifest.get("samples")])
         root = cfg.cache / f"protocol-{self.protocol.key()}-{dataset}"
         if cfg.uvdb is not None:
             from evaluation.uvdb import load_uvdb

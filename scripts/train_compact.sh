@@ -10,6 +10,7 @@ DATA=${DATA:-data/compact}
 AE=${AE:-out/compact_ae_v3}
 LDM=${LDM:-out/compact_ldm_v3}
 THREADS=${THREADS:-2}
+AE_STEPS=${AE_STEPS:-1500}
 TIME=(/usr/bin/time -v)
 command -v /usr/bin/time >/dev/null 2>&1 || TIME=()
 mkdir -p out
@@ -18,7 +19,8 @@ mkdir -p out
 "${TIME[@]}" -o out/dataset.time "$PY" -m datagen.render_uv --envmaps envmaps/ --out "$DATA" \
     --num-subjects 800 --res 64 --workers 2
 "${TIME[@]}" -o out/autoencoders.time "$PY" -m relightify.train autoencoders --data "$DATA" \
-    --out "$AE" --threads "$THREADS" --mirror-augment 0.5 --keep-best-autoencoders
+    --out "$AE" --threads "$THREADS" --steps "$AE_STEPS" --mirror-augment 0.5 \
+    --keep-best-autoencoders
 "${TIME[@]}" -o out/diffusion.time "$PY" -m relightify.train diffusion --data "$DATA" \
     --autoencoders "$AE" --out "$LDM" --threads "$THREADS" --mirror-augment 0.5
 echo "train_compact: done; the candidate checkpoint is $LDM/model_best.safetensors"
