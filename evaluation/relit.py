@@ -318,13 +318,9 @@ def _synthetic(cfg: RelitConfig, out: Path) -> list[RelitRow]:
 
 
 def write_rows(rows: list[RelitRow], path: Path) -> None:
-    names = list(RelitRow.__dataclass_fields__)
-    with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
-        writer = csv.writer(f)
-        writer.writerow(names)
-        for r in rows:
-            writer.writerow([f"{v:.6g}" if isinstance(v, float) else v
-                             for v in (getattr(r, n) for n in names)])  # fmt: skip
+    from evaluation.runner import write_metrics
+
+    write_metrics(rows, path, RelitRow)
 
 
 def make_tables(rows: list[dict]) -> list[Table]:

@@ -277,8 +277,9 @@ def evaluate(cfg: EvalConfig, extra_methods=None, examples: list | None = None) 
 # ----------------------------------------------------------------------------- metrics.csv
 
 
-def write_metrics(rows: list[Row], path: Path) -> None:
-    names = list(Row.__dataclass_fields__)
+def write_metrics(rows: list, path: Path, row_type: type = Row) -> None:
+    """Rows of a dataclass (``Row`` by default) as a CSV, one column per field, atomically."""
+    names = list(row_type.__dataclass_fields__)
     with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(names)
