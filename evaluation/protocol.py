@@ -163,10 +163,14 @@ def read_manifest(dataset: Path) -> dict:
     return manifest
 
 
-def choose_samples(manifest: dict, split: str, n: int) -> list[dict]:
-    """``n`` samples of ``split``, one per subject, taking the subjects in sorted order and
-    alternating the environment maps of the split so that each is used."""
-    records = [r for r in manifest["samples"] if r["split"] == split]
+def choose_samples(
+    manifest: dict, split: str, n: int, exclude: frozenset[str] | set[str] = frozenset()
+) -> list[dict]:
+    """``n`` samples of ``split``, one per subject (none of ``exclude``), taking the subjects
+    in sorted order and alternating the environment maps of the split so that each is used."""
+    records = [
+        r for r in manifest["samples"] if r["split"] == split and r["subject"] not in exclude
+    ]
     if not records:
         raise ProtocolError(f"the dataset has no {split} samples")
     by_subject: dict[str, list[dict]] = {}

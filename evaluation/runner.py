@@ -59,6 +59,10 @@ class EvalConfig:
     samples: int = 4
     """Test samples (one per subject, the split's maps alternating)."""
     split: str = "test"
+    exclude_train_of: tuple[Path, ...] = ()
+    """Datasets whose train-split subjects are skipped (by subject name: datasets made with the
+    same seed share their faces), e.g. the dataset an older checkpoint was trained on, so that
+    two checkpoints are compared on subjects neither has seen."""
     methods: tuple[str, ...] = M.CLASSICAL + M.SAMPLERS
     """Methods to run (classical baselines and the model's samplers)."""
     repaint_levels: int = 100
@@ -141,7 +145,10 @@ class Evaluation:
         self.manifest = read_manifest(cfg.data)
         self.uvdb: list[ProtocolInputs] | None = None
         if cfg.uvdb is None:
-            self.records = choose_samples(self.manifest, cfg.split, cfg.num_samples())
+            exclude: set[str] = set()
+            for other in cfg.exclude_train_of:
+                exclude |= set(read_manifest(other)["splits"]["train"]["subjects"])
+            self.records = choose_samples(self.manifest, cfg.split, cfg.num_samples(), exclude)
         checkpoint = Path(cfg.checkpoint or DEFAULT_CHECKPOINT)
         needs_model = any(m in M.SAMPLERS for m in cfg.methods)
         self.model = LatentModel.from_checkpoint(checkpoint) if needs_model else None
