@@ -246,3 +246,15 @@ def test_multipie_table_on_a_uvdb_folder(tiny_dataset: Path, tmp_path: Path) -> 
     # Observed texels are exact copies of the truth here: the ceiling is the PNG's 8 bits.
     assert all(float(r["psnr_observed"]) > 45 for r in rows)
     assert "| ±30° |" in (tmp_path / "mp" / "table.md").read_text()
+
+
+def test_choose_samples_skips_excluded_subjects_and_alternates_maps() -> None:
+    from evaluation.protocol import choose_samples
+
+    samples = [{"id": f"s{i}_{k}", "subject": f"s{i}", "split": "test", "envmap": f"m{k}"}
+               for i in range(5) for k in range(2)]  # fmt: skip
+    manifest = {"samples": [*samples, {"id": "t0_0", "subject": "t0", "split": "train",
+                                       "envmap": "m0"}]}  # fmt: skip
+    chosen = choose_samples(manifest, "test", 3, exclude={"s1"})
+    assert [r["subject"] for r in chosen] == ["s0", "s2", "s3"]
+    assert [r["envmap"] for r in chosen] == ["m0", "m1", "m0"]
