@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from datagen.face_detect import SAME_PERSON_DISTANCE, LandmarkError
+from uvmaps.cli import invocation
 from uvmaps.image_io import atomic_path, output_folder_problem
 
 __all__ = [
@@ -262,7 +263,7 @@ def run(cfg: IdentityConfig) -> Path:
         tmp.write_text("# Identity: photo vs renders of its reconstruction (dlib, L2)\n\n"
                        + summary_table(rows))  # fmt: skip
     with atomic_path(out / "config.json") as tmp:
-        record = {**asdict(cfg), "folders": [str(f) for f in folders]}
+        record = {**asdict(cfg), "folders": [str(f) for f in folders], **invocation()}
         tmp.write_text(json.dumps(record, indent=1, default=str) + "\n")
     return out
 

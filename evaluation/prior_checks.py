@@ -41,6 +41,7 @@ import numpy as np
 
 from evaluation.metrics import psnr_region
 from evaluation.tables import Table, write_tables
+from uvmaps.cli import invocation
 from uvmaps.conventions import MAP_CHANNELS
 from uvmaps.image_io import atomic_path, output_folder_problem
 
@@ -448,6 +449,7 @@ def run(cfg: PriorChecksConfig) -> Path:
     record = {k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()}
     record["manifest_sha256"] = manifest_sha256(cfg.data)
     record["seam_algorithm"] = DEFAULT_ALGORITHM
+    record.update(invocation())
     with atomic_path(cfg.out / "config.json") as tmp:
         tmp.write_text(json.dumps(record, indent=1, default=list))
     if cfg.figure:

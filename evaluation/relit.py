@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from evaluation.tables import Table, mean_of
+from uvmaps.cli import invocation
 from uvmaps.conventions import MAP_CHANNELS
 from uvmaps.image_io import atomic_path, output_folder_problem
 
@@ -487,6 +488,7 @@ def run(cfg: RelitConfig) -> Path:
         tmp.write_text(md)
     record = {k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()}
     record["seconds"] = round(time.perf_counter() - start, 1)
+    record.update(invocation())
     with atomic_path(out / "config.json") as tmp:
         tmp.write_text(json.dumps(record, indent=1, default=list) + "\n")
     return out

@@ -31,6 +31,7 @@ from evaluation.protocol import (
     choose_samples,
     read_manifest,
 )
+from uvmaps.cli import invocation
 from uvmaps.conventions import MAP_CHANNELS, from_network
 from uvmaps.image_io import atomic_path, output_folder_problem
 
@@ -351,6 +352,7 @@ def metrics_rows(cfg: EvalConfig, out: Path, extra_methods=None) -> list[dict]:
         write_metrics(rows, out / "metrics.csv")
         draw_examples(out / "examples.png", *examples[0])
         record = {k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()}
+        record.update(invocation())
         with atomic_path(out / "config.json") as tmp:
             tmp.write_text(json.dumps(record, indent=1, default=list))
     return read_metrics(out / "metrics.csv")

@@ -4,11 +4,35 @@ one line; a known error becomes one ``<command>: error: ...`` line on stderr and
 
 from __future__ import annotations
 
+import shlex
+import subprocess
 import sys
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
-__all__ = ["cli_main"]
+__all__ = ["cli_main", "invocation"]
+
+_command: list[str] | None = None  # the command line cli_main is running, for invocation()
+
+
+def invocation() -> dict[str, str]:
+    """What made an artefact: ``{"command": "python -m <command> <args>", "commit": <git
+    commit of this checkout, + "-dirty" with uncommitted changes>}`` (the command is the one
+    ``cli_main`` is running; "unknown" outside it or outside git)."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        commit = subprocess.run(["git", "-C", str(root), "rev-parse", "--short=12", "HEAD"],
+                                capture_output=True, text=True, check=True,
+                                timeout=10).stdout.strip()  # fmt: skip
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain",
+                                "--untracked-files=no"], capture_output=True, text=True,
+                               check=True, timeout=10).stdout.strip()  # fmt: skip
+        commit += "-dirty" if dirty else ""
+    except (OSError, subprocess.SubprocessError):
+        commit = "unknown"
+    command = shlex.join(["python", "-m", *_command]) if _command else "unknown"
+    return {"command": command, "commit": commit}
 
 
 def cli_main(
@@ -24,6 +48,8 @@ def cli_main(
     result)``; return 0, or 2 after printing the message of one of ``errors``."""
     import tyro
 
+    global _command
+    _command = [name, *(sys.argv[1:] if argv is None else argv)]
     cfg = tyro.cli(config_type, args=argv, description=description)
     try:
         result = run(cfg)

@@ -1,0 +1,33 @@
+"""uvmaps.cli: one-line errors, and the command line recorded for an artefact's provenance."""
+
+from __future__ import annotations
+
+import subprocess
+from dataclasses import dataclass
+
+from uvmaps import cli
+
+
+@dataclass
+class _Config:
+    n: int = 1
+
+
+def test_invocation_names_the_running_command_and_the_checkout(capsys) -> None:
+    seen = {}
+
+    def run(cfg: _Config) -> int:
+        if cfg.n < 0:
+            raise ValueError("--n must not be negative")
+        seen.update(cli.invocation())
+        return cfg.n
+
+    assert cli.cli_main("pkg.cmd", _Config, run, lambda c, r: f"n={r}", (ValueError,),
+                        ["--n", "3"]) == 0  # fmt: skip
+    assert seen["command"] == "python -m pkg.cmd --n 3"
+    head = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], capture_output=True,
+                          text=True, check=True).stdout.strip()  # fmt: skip
+    assert seen["commit"].removesuffix("-dirty") == head
+    assert capsys.readouterr().out.strip() == "pkg.cmd: n=3"
+    assert cli.cli_main("pkg.cmd", _Config, run, str, (ValueError,), ["--n", "-1"]) == 2
+    assert capsys.readouterr().err.strip() == "pkg.cmd: error: --n must not be negative"
