@@ -86,7 +86,7 @@ def tiny_model():
 
 
 def _cfg(**kw) -> ReconstructConfig:
-    base = dict(tex_res=64, render_spp=2, turntable_frames=2, threads=1)
+    base = dict(tex_res=64, render_spp=1, turntable_frames=2, threads=1, preview_envmaps=())
     return ReconstructConfig(**{**base, **kw})
 
 
@@ -252,3 +252,24 @@ def test_turned_camera_equals_a_camera_orbiting_the_head() -> None:
     points = centre + np.random.default_rng(0).normal(0, 0.05, (10, 3))
     assert np.allclose(turned_camera(cam, centre, 30.0).project(points), orbit.project(points),
                        atol=1e-6)  # fmt: skip
+
+
+def test_albedo_detail_is_the_photo_over_its_coarse_mean() -> None:
+    from relightify.reconstruct.outputs import albedo_detail
+    from uvmaps.conventions import linear_to_srgb
+
+    res, f = 4, 8
+    coarse = np.random.default_rng(1).uniform(0.1, 0.6, (res, res, 3))
+    flat = np.repeat(np.repeat(coarse, f, 0), f, 1)
+    known = np.ones((res * f, res * f), bool)
+    # Constant within each model texel: no detail (up to the bilinear upsampling at edges).
+    gain = albedo_detail(linear_to_srgb(flat), known, res, band_px=1.0)
+    assert np.allclose(gain[f // 2 :: f, f // 2 :: f], 1.0, atol=0.15)
+    # A checker of +-20 % on a grey face: the ratio is that checker where observed, 1 outside.
+    checker = 1.0 + 0.2 * np.where((np.indices((32, 32)).sum(0) % 2) == 0, 1.0, -1.0)
+    grey = np.full((32, 32, 3), 0.3) * checker[..., None]
+    half = np.zeros((32, 32), bool)
+    half[:, :16] = True
+    gain = albedo_detail(linear_to_srgb(grey), half, res, band_px=1.0)
+    assert np.allclose(gain[4:28, 2:12], checker[4:28, 2:12, None], atol=1e-3)
+    assert np.allclose(gain[:, 17:], 1.0)

@@ -12,11 +12,12 @@ from uvmaps.conventions import (
     camera_encode,
     decode_normals,
     encode_normals,
+    linear_to_srgb,
     srgb_to_linear,
     to_network,
 )
 
-__all__ = ["complete_maps", "export_maps", "relit_render", "write_renders"]
+__all__ = ["albedo_detail", "complete_maps", "export_maps", "relit_render", "write_renders"]
 
 
 def complete_maps(model, partial: np.ndarray, known: np.ndarray, layout: np.ndarray, cfg):
@@ -38,19 +39,42 @@ def complete_maps(model, partial: np.ndarray, known: np.ndarray, layout: np.ndar
     return result.unit_maps().permute(0, 2, 3, 1).cpu().numpy().astype(np.float32)
 
 
-def export_maps(mean, partial_hi, known_hi, region_hi, tex_res: int, res: int) -> dict:
+def albedo_detail(texture_hi: np.ndarray, known_hi: np.ndarray, res: int, band_px: float):
+    """The photo's detail finer than the model's texels, as a linear-radiance ratio image
+    (tex_res, tex_res, 3): the texture over its own box mean at ``res`` upsampled again
+    (so its mean over each model texel is about 1), clipped to [1/2, 2], and faded to 1 outside
+    the observed region (the blend weight of ``pipeline.blend_texture``). Multiplying the
+    upsampled diffuse albedo by it puts back brows, lips and pores that a 64 px model cannot
+    hold, under the assumption that shading varies slowly within a model texel."""
+    from relightify.reconstruct.pipeline import blend_texture, upsample
+
+    lin = srgb_to_linear(np.clip(texture_hi, 0.0, 1.0))
+    f = lin.shape[0] // res
+    coarse = lin.reshape(res, f, res, f, 3).mean((1, 3))
+    ratio = np.clip(lin / np.maximum(upsample(coarse, lin.shape[0]), 1e-4), 0.5, 2.0)
+    return blend_texture(ratio, known_hi, np.ones_like(ratio), band_px)
+
+
+def export_maps(
+    mean, partial_hi, known_hi, region_hi, tex_res: int, res: int, detail: bool = True
+) -> dict:
     """The maps written out, each (tex_res, tex_res, C) in model space [0, 1]: the texture
     blended from the photo and the completion (``pipeline.blend_texture``), the reflectance
-    upsampled (the normals renormalised); texels outside the face region take the nearest
+    upsampled (the normals renormalised; with ``detail``, the diffuse albedo times
+    :func:`albedo_detail` where observed); texels outside the face region take the nearest
     inside one."""
     from relightify.reconstruct.pipeline import BLEND_BAND, blend_texture, extend_outside, upsample
 
     out = {}
     f = tex_res // res
+    texture = None
     for name, (a, b) in MAP_CHANNELS.items():
         up = upsample(mean[..., a:b], tex_res)
         if name == "texture":
-            up = blend_texture(partial_hi, known_hi, up, BLEND_BAND * f)
+            up = texture = blend_texture(partial_hi, known_hi, up, BLEND_BAND * f)
+        if name == "diffuse_albedo" and detail and f > 1:
+            gain = albedo_detail(texture, known_hi, res, BLEND_BAND * f)
+            up = linear_to_srgb(np.clip(srgb_to_linear(np.clip(up, 0, 1)) * gain, 0.0, 1.0))
         if name == "normals":
             n = decode_normals(up)
             up = encode_normals(n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-6))

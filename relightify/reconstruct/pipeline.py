@@ -72,6 +72,10 @@ class ReconstructConfig:
     seed: int = 0
     tex_res: int = 512
     """Square size of the exported texture and maps (a multiple of the model's)."""
+    albedo_detail: bool = True
+    """Multiply the exported diffuse albedo, where the photo sees it, by the photo's detail
+    finer than the model's texels (``outputs.albedo_detail``); the 64 px maps alone lose
+    brows, lips and pores."""
     min_cos: float = 0.4
     """Unwrap: a texel is observed when its normal faces the camera with at least this cosine."""
     max_fit_side: int = 1024
@@ -244,8 +248,8 @@ def reconstruct_face(photo, face, model, cfg: ReconstructConfig, out: Path) -> F
     lap("complete")
 
     region_hi = raster.covered | known_hi
-    final = outputs.export_maps(mean, partial_hi, known_hi,
-                                region_hi, cfg.tex_res, res)  # fmt: skip
+    final = outputs.export_maps(mean, partial_hi, known_hi, region_hi, cfg.tex_res, res,
+                                cfg.albedo_detail)  # fmt: skip
     from envmaps import DEFAULT_FOLDER
 
     std_maps = None
