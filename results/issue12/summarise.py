@@ -1,0 +1,91 @@
+"""Issue 12's before/after table from saved results only (no model is run).
+
+    .venv/bin/python results/issue12/summarise.py > results/issue12/table.md
+
+Reads ``results/issue12/{before,after}/multipie_table/metrics.csv`` and
+``.../reflectance_psnr/metrics.csv`` (same 4 test samples, same seeds: see their config.json)
+and the prior checks ``results/prior_checks/{before_retraining,retrained}_on_compact``.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+RESULTS = HERE.parent
+CLASSICAL = ("mean", "mirror", "biharmonic")
+
+
+def rows(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def mean(values) -> float:
+    return float(np.mean([float(v) for v in values]))
+
+
+def by_yaw(table: list[dict], method: str, key: str, yaw: int) -> float:
+    return mean(r[key] for r in table if r["method"] == method and abs(int(r["yaw"])) == yaw)
+
+
+def prior_checks(folder: Path) -> dict[str, float]:
+    out = {}
+    section = None
+    with open(folder / "table.csv", newline="") as f:
+        for line in csv.reader(f):
+            if len(line) == 1:
+                section = line[0]
+            elif section and line and line[0].startswith("prior"):
+                key = "T" if "texture T" in section else "Ad"
+                out[f"spread_{key}"] = float(line[6])
+            elif section and line and line[0] == "ratio completion / truth":
+                out["seam"] = float(line[1])
+            elif section and line and line[0].startswith("hidden-texture PSNR"):
+                out["hidden_psnr_one_sided"] = float(line[1])
+    return out
+
+
+def main() -> None:
+    lines = ["| measure (4 test samples, PSNR dB) | goal | before | after |", "|---|---|---|---|"]
+    runs = {}
+    for tag in ("before", "after"):
+        mp = rows(HERE / tag / "multipie_table" / "metrics.csv")
+        rp = rows(HERE / tag / "reflectance_psnr" / "metrics.csv")
+        runs[tag] = (mp, rp)
+    for yaw in (0, 30, 60, 90):
+        cells = []
+        for tag in ("before", "after"):
+            mp, _ = runs[tag]
+            ours = by_yaw(mp, "mcg_ddim", "psnr_hidden", yaw)
+            best = max(CLASSICAL, key=lambda m: by_yaw(mp, m, "psnr_hidden", yaw))
+            cells.append(f"{ours:.2f} ({ours - by_yaw(mp, best, 'psnr_hidden', yaw):+.2f} vs {best})")
+        goal = ">= +1.5 vs best classical" if yaw else "-"
+        lines.append(f"| hidden texture, yaw {yaw} (MCG+DDIM; vs best classical) | {goal} | "
+                     + " | ".join(cells) + " |")  # fmt: skip
+    for key, name, goal in (("psnr_diffuse_albedo", "diffuse albedo", 3.0),
+                            ("psnr_specular_albedo", "specular albedo", 1.0),
+                            ("psnr_normals", "normals", 1.0)):  # fmt: skip
+        cells = []
+        for tag in ("before", "after"):
+            _, rp = runs[tag]
+            ours = by_yaw(rp, "mcg_ddim", key, 0)
+            base = by_yaw(rp, "train mean maps", key, 0)
+            cells.append(f"{ours:.2f} ({ours - base:+.2f} vs train mean)")
+        lines.append(f"| {name}, yaw 0 | >= +{goal:g} vs train mean | " + " | ".join(cells) + " |")
+    checks = {tag: prior_checks(RESULTS / "prior_checks" / f"{name}_on_compact")
+              for tag, name in (("before", "before_retraining"), ("after", "retrained"))}  # fmt: skip
+    for key, name, goal in (("spread_T", "prior spread of face-mean T / data's", "0.8-1.2"),
+                            ("spread_Ad", "prior spread of face-mean Ad / data's", "0.8-1.2"),
+                            ("seam", "seam step / truth's (one-sided mask)", "<= 1.5"),
+                            ("hidden_psnr_one_sided", "hidden texture, one-sided mask", "-")):  # fmt: skip
+        lines.append(f"| {name} | {goal} | {checks['before'][key]:.2f} | "
+                     f"{checks['after'][key]:.2f} |")  # fmt: skip
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
