@@ -354,8 +354,14 @@ def metrics_rows(cfg: EvalConfig, out: Path, extra_methods=None) -> list[dict]:
         record = {k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()}
         record.update(invocation())
         with atomic_path(out / "config.json") as tmp:
-            tmp.write_text(json.dumps(record, indent=1, default=list))
+            tmp.write_text(json.dumps(record, indent=1, default=_jsonable))
     return read_metrics(out / "metrics.csv")
+
+
+def _jsonable(value):
+    """json.dumps's fallback for config values: paths as strings, tuples and sets as lists."""
+    return str(value) if isinstance(value, Path) else [_jsonable(v) if isinstance(v, Path) else v
+                                                        for v in value]  # fmt: skip
 
 
 def command_main(name: str, config_type: type, run, doc: str, argv: list[str] | None) -> int:

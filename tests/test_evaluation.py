@@ -258,3 +258,14 @@ def test_choose_samples_skips_excluded_subjects_and_alternates_maps() -> None:
     chosen = choose_samples(manifest, "test", 3, exclude={"s1"})
     assert [r["subject"] for r in chosen] == ["s0", "s2", "s3"]
     assert [r["envmap"] for r in chosen] == ["m0", "m1", "m0"]
+
+
+def test_config_with_paths_in_tuples_is_recorded_as_json() -> None:
+    import json
+    from dataclasses import asdict
+
+    from evaluation.runner import EvalConfig, _jsonable
+
+    cfg = EvalConfig(exclude_train_of=(Path("data/default"),))
+    record = json.loads(json.dumps(asdict(cfg), default=_jsonable))
+    assert record["exclude_train_of"] == ["data/default"] and record["data"] == "data/compact"
