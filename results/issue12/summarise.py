@@ -62,7 +62,8 @@ def main() -> None:
             mp, _ = runs[tag]
             ours = by_yaw(mp, "mcg_ddim", "psnr_hidden", yaw)
             best = max(CLASSICAL, key=lambda m: by_yaw(mp, m, "psnr_hidden", yaw))
-            cells.append(f"{ours:.2f} ({ours - by_yaw(mp, best, 'psnr_hidden', yaw):+.2f} vs {best})")
+            gap = ours - by_yaw(mp, best, "psnr_hidden", yaw)
+            cells.append(f"{ours:.2f} ({gap:+.2f} vs {best})")
         goal = ">= +1.5 vs best classical" if yaw else "-"
         lines.append(f"| hidden texture, yaw {yaw} (MCG+DDIM; vs best classical) | {goal} | "
                      + " | ".join(cells) + " |")  # fmt: skip
@@ -76,12 +77,13 @@ def main() -> None:
             base = by_yaw(rp, "train mean maps", key, 0)
             cells.append(f"{ours:.2f} ({ours - base:+.2f} vs train mean)")
         lines.append(f"| {name}, yaw 0 | >= +{goal:g} vs train mean | " + " | ".join(cells) + " |")
+    names = {"before": "before_retraining", "after": "retrained"}
     checks = {tag: prior_checks(RESULTS / "prior_checks" / f"{name}_on_compact")
-              for tag, name in (("before", "before_retraining"), ("after", "retrained"))}  # fmt: skip
+              for tag, name in names.items()}  # fmt: skip
     for key, name, goal in (("spread_T", "prior spread of face-mean T / data's", "0.8-1.2"),
                             ("spread_Ad", "prior spread of face-mean Ad / data's", "0.8-1.2"),
                             ("seam", "seam step / truth's (one-sided mask)", "<= 1.5"),
-                            ("hidden_psnr_one_sided", "hidden texture, one-sided mask", "-")):  # fmt: skip
+                            ("hidden_psnr_one_sided", "hidden T, one-sided", "-")):  # fmt: skip
         lines.append(f"| {name} | {goal} | {checks['before'][key]:.2f} | "
                      f"{checks['after'][key]:.2f} |")  # fmt: skip
     print("\n".join(lines))
