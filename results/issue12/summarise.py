@@ -33,7 +33,9 @@ def by_yaw(table: list[dict], method: str, key: str, yaw: int) -> float:
 
 
 def prior_checks(folder: Path) -> dict[str, float]:
-    out = {}
+    out: dict[str, float] = {}
+    if not (folder / "table.csv").is_file():
+        return out
     section = None
     with open(folder / "table.csv", newline="") as f:
         for line in csv.reader(f):
@@ -84,8 +86,9 @@ def main() -> None:
                             ("spread_Ad", "prior spread of face-mean Ad / data's", "0.8-1.2"),
                             ("seam", "seam step / truth's (one-sided mask)", "<= 1.5"),
                             ("hidden_psnr_one_sided", "hidden T, one-sided", "-")):  # fmt: skip
-        lines.append(f"| {name} | {goal} | {checks['before'][key]:.2f} | "
-                     f"{checks['after'][key]:.2f} |")  # fmt: skip
+        cells = [f"{c[key]:.2f}" if key in c else "not measured"
+                 for c in (checks["before"], checks["after"])]  # fmt: skip
+        lines.append(f"| {name} | {goal} | " + " | ".join(cells) + " |")
     print("\n".join(lines))
 
 
