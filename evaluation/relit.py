@@ -407,19 +407,10 @@ def _resized(image: np.ndarray, width: int, height: int) -> np.ndarray:
     return np.asarray(small, np.float32) / 255.0
 
 
-def _mark(image: np.ndarray, points: np.ndarray, colour: tuple[float, float, float]) -> None:
-    """Paint a small square at each (x, y) pixel position, in place."""
-    h, w = image.shape[:2]
-    half = max(1, round(max(h, w) / 200))
-    for x, y in np.asarray(points, np.float64):
-        cx, cy = int(x), int(y)
-        if 0 <= cx < w and 0 <= cy < h:
-            image[max(0, cy - half) : cy + half + 1, max(0, cx - half) : cx + half + 1] = colour
-
-
 def _reconstructions(cfg: RelitConfig, out: Path) -> int:
     from datagen.mesh import load_mesh
     from evaluation.identity import _photo_of, _read_rgb, find_reconstructions
+    from relightify.reconstruct.outputs import draw_points
     from uvmaps.figures import image_grid
     from uvmaps.image_io import read_png
 
@@ -435,8 +426,9 @@ def _reconstructions(cfg: RelitConfig, out: Path) -> int:
         photo = _resized(_read_rgb(_photo_of(folder)).astype(np.float32) / 255.0,
                          camera.width, camera.height)  # fmt: skip
         overlay = photo.copy()
-        _mark(overlay, np.asarray(record["fit"]["detected_landmarks"]) * scale, (0.1, 1.0, 0.1))
-        _mark(overlay, np.asarray(record["fit"]["fitted_landmarks"]) * scale, (1.0, 0.2, 0.2))
+        for key, colour in (("detected_landmarks", (0.1, 1.0, 0.1)),
+                            ("fitted_landmarks", (1.0, 0.2, 0.2))):  # fmt: skip
+            draw_points(overlay, np.asarray(record["fit"][key]) * scale, colour, 1 / 200)
         row = {"input": photo, "fit (green: detected, red: fitted)": overlay}
         if (folder / "render_input_view.png").is_file():
             view = read_png(folder / "render_input_view.png")[..., :3]

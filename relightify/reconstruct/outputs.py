@@ -17,7 +17,14 @@ from uvmaps.conventions import (
     to_network,
 )
 
-__all__ = ["albedo_detail", "complete_maps", "export_maps", "relit_render", "write_renders"]
+__all__ = [
+    "albedo_detail",
+    "complete_maps",
+    "draw_points",
+    "export_maps",
+    "relit_render",
+    "write_renders",
+]
 
 
 def complete_maps(model, partial: np.ndarray, known: np.ndarray, layout: np.ndarray, cfg):
@@ -133,8 +140,8 @@ def write_renders(
     overlay = image.copy()
     fitted = np.asarray(fit.fitted_landmarks)
     detected = np.asarray(fit.detected_landmarks)
-    _draw_points(overlay, detected, (0.1, 1.0, 0.1))
-    _draw_points(overlay, fitted, (1.0, 0.2, 0.2))
+    draw_points(overlay, detected, (0.1, 1.0, 0.1))
+    draw_points(overlay, fitted, (1.0, 0.2, 0.2))
     head = _square_camera(fit.camera, centre, 256)
     thumbs = [relit_render(mesh, final, head, name, cfg.render_spp) for name in cfg.preview_envmaps]
     shown = region_hi[..., None]
@@ -183,9 +190,14 @@ def _square_camera(camera, centre: np.ndarray, size: int):
     return Camera(K, R, -R @ new_eye, size, size)
 
 
-def _draw_points(image: np.ndarray, points: np.ndarray, colour) -> None:
+def draw_points(
+    image: np.ndarray, points: np.ndarray, colour, size_fraction: float = 1 / 300
+) -> None:
+    """Paint a square of half-width ``size_fraction`` x the image's longer side (at least 1
+    pixel) at each (x, y) pixel position inside the image, in place (landmark overlays)."""
     h, w = image.shape[:2]
-    r = max(1, round(max(h, w) / 300))
-    for x, y in points:
-        c, rr = int(x), int(y)
-        image[max(0, rr - r) : min(h, rr + r + 1), max(0, c - r) : min(w, c + r + 1)] = colour
+    half = max(1, round(max(h, w) * size_fraction))
+    for x, y in np.asarray(points, np.float64):
+        cx, cy = int(x), int(y)
+        if 0 <= cx < w and 0 <= cy < h:
+            image[max(0, cy - half) : cy + half + 1, max(0, cx - half) : cx + half + 1] = colour

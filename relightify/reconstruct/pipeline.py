@@ -202,9 +202,14 @@ def _finish_folder(tmp: Path, final: Path, overwrite: bool) -> None:
     tmp.rename(final)
 
 
-def reconstruct_face(photo, face, model, cfg: ReconstructConfig, out: Path) -> FaceResult:
+def reconstruct_face(
+    photo, face, model, cfg: ReconstructConfig, out: Path, detect_seconds: float = 0.0,
+    fitting_scale: float = 1.0,
+) -> FaceResult:  # fmt: skip
     """Reconstruct one detected face of a :class:`relightify.reconstruct.photo.Photo` into
-    the folder ``out`` (created; it must not exist): every file of the module notes."""
+    the folder ``out`` (created; it must not exist): every file of the module notes.
+    ``detect_seconds`` and ``fitting_scale`` (of the detection, done per photo by the caller)
+    go into ``fit.json``."""
     from datagen.face_model import FaceModel
     from datagen.uv_raster import rasterize_uv
     from relightify.reconstruct import export, outputs
@@ -212,7 +217,7 @@ def reconstruct_face(photo, face, model, cfg: ReconstructConfig, out: Path) -> F
     from relightify.reconstruct.unwrap import unwrap
     from uvmaps.conventions import MAP_CHANNELS
 
-    seconds: dict[str, float] = {}
+    seconds: dict[str, float] = {"detect": round(detect_seconds, 3)}
     clock = time.perf_counter()
 
     def lap(stage: str) -> None:
@@ -279,6 +284,7 @@ def reconstruct_face(photo, face, model, cfg: ReconstructConfig, out: Path) -> F
         "files": sorted([*files, *renders]),
         "stage_seconds": seconds,
         "warnings": warnings,
+        "fitting_scale": fitting_scale,
     }
     (out / "fit.json").write_text(json.dumps(record, indent=1) + "\n")
     return FaceResult(out, float(fit.landmark_error_px), seconds, warnings)
@@ -399,10 +405,8 @@ def reconstruct(
                     shutil.rmtree(tmp)
                 tmp.mkdir()
                 try:
-                    result = reconstruct_face(photo, _scaled_face(face, scale), model, cfg, tmp)
-                    result.stage_seconds = {"detect": round(detect_seconds, 3),
-                                            **result.stage_seconds}  # fmt: skip
-                    _add_detect_time(tmp / "fit.json", detect_seconds, scale)
+                    result = reconstruct_face(photo, _scaled_face(face, scale), model, cfg, tmp,
+                                              detect_seconds, scale)  # fmt: skip
                     _finish_folder(tmp, final, cfg.overwrite)
                 except BaseException:
                     shutil.rmtree(tmp, ignore_errors=True)
@@ -416,10 +420,3 @@ def reconstruct(
             summary.failed[str(path)] = message
             tqdm.write(f"relightify.reconstruct: error: {message}")
     return summary
-
-
-def _add_detect_time(fit_json: Path, seconds: float, scale: float) -> None:
-    record = json.loads(fit_json.read_text())
-    record["stage_seconds"] = {"detect": round(seconds, 3), **record["stage_seconds"]}
-    record["fitting_scale"] = scale
-    fit_json.write_text(json.dumps(record, indent=1) + "\n")
