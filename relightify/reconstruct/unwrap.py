@@ -18,7 +18,7 @@ if TYPE_CHECKING:
     from datagen.camera import Camera
     from datagen.uv_raster import UVRaster
 
-__all__ = ["PhotoBuffers", "bilinear", "unwrap"]
+__all__ = ["PhotoBuffers", "bilinear", "unwrap", "visible_points"]
 
 
 class PhotoBuffers(Protocol):
@@ -45,6 +45,31 @@ def bilinear(image: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return top * (1 - ay) + bottom * ay
 
 
+def visible_points(
+    render: PhotoBuffers, camera: Camera, positions: np.ndarray, normals: np.ndarray,
+    min_cos: float = 0.4, depth_tolerance: float = 0.004,
+) -> np.ndarray:  # fmt: skip
+    """Which surface points (N, 3) metres with unit normals (N, 3) the photo observes, by the
+    tests of the module notes (facing, inside the image, 2 x 2 footprint covered, nothing in
+    front): (N,) bool. ``render`` holds the mesh's buffers through ``camera``."""
+    pos = np.asarray(positions, np.float64)
+    view = camera.centre - pos
+    view /= np.maximum(np.linalg.norm(view, axis=1, keepdims=True), 1e-12)
+    facing = (np.asarray(normals, np.float64) * view).sum(1) >= min_cos
+    pix, z = camera.project_with_depth(pos)
+    x, y = pix[:, 0], pix[:, 1]
+    w, h = camera.width, camera.height
+    inside = (x >= 1.0) & (x <= w - 1.0) & (y >= 1.0) & (y <= h - 1.0)
+    xi = np.clip(np.floor(x - 0.5).astype(np.int64), 0, w - 2)
+    yi = np.clip(np.floor(y - 0.5).astype(np.int64), 0, h - 2)
+    covered = render.covered
+    foot = covered[yi, xi] & covered[yi, xi + 1] & covered[yi + 1, xi] & covered[yi + 1, xi + 1]
+    depth = render.depth
+    near = np.minimum.reduce([depth[yi, xi], depth[yi, xi + 1], depth[yi + 1, xi],
+                              depth[yi + 1, xi + 1]])  # fmt: skip
+    return facing & inside & foot & (z <= near + depth_tolerance)
+
+
 def unwrap(
     render: PhotoBuffers, camera: Camera, raster: UVRaster, min_cos: float = 0.4,
     depth_tolerance: float = 0.004,
@@ -55,25 +80,10 @@ def unwrap(
     the photo (positions in metres, unit normals)."""
     pos = raster.position.reshape(-1, 3).astype(np.float64)
     nrm = raster.normal.reshape(-1, 3).astype(np.float64)
-    centre = camera.centre
-    view = centre - pos
-    view /= np.maximum(np.linalg.norm(view, axis=1, keepdims=True), 1e-12)
-    facing = (nrm * view).sum(1) >= min_cos
+    seen = visible_points(render, camera, pos, nrm, min_cos, depth_tolerance)
+    observed = raster.face_mask.reshape(-1) & seen
     pix = camera.project(pos)
-    x, y = pix[:, 0], pix[:, 1]
-    w, h = camera.width, camera.height
-    inside = (x >= 1.0) & (x <= w - 1.0) & (y >= 1.0) & (y <= h - 1.0)
-    xi = np.clip(np.floor(x - 0.5).astype(np.int64), 0, w - 2)
-    yi = np.clip(np.floor(y - 0.5).astype(np.int64), 0, h - 2)
-    covered = render.covered
-    foot = covered[yi, xi] & covered[yi, xi + 1] & covered[yi + 1, xi] & covered[yi + 1, xi + 1]
-    z = pos @ np.asarray(camera.R)[2] + np.asarray(camera.t)[2]
-    depth = render.depth
-    near = np.minimum.reduce([depth[yi, xi], depth[yi, xi + 1], depth[yi + 1, xi],
-                              depth[yi + 1, xi + 1]])  # fmt: skip
-    unoccluded = z <= near + depth_tolerance
-    observed = raster.face_mask.reshape(-1) & facing & inside & foot & unoccluded
-    radiance = bilinear(render.image, x, y)
+    radiance = bilinear(render.image, pix[:, 0], pix[:, 1])
     radiance = np.where(observed[:, None], radiance, 0.0)
     shape = raster.face_mask.shape
     return radiance.reshape(*shape, 3).astype(np.float32), observed.reshape(shape)
