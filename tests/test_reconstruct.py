@@ -132,7 +132,7 @@ def test_unwrap_through_the_fitted_mesh_matches_the_true_one(scene) -> None:
 def test_reconstruct_writes_every_output(scene, tiny_model, tmp_path) -> None:
     det = TrueLandmarks([(scene["vertices"], scene["camera"])])
     out = tmp_path / "out"
-    summary = reconstruct([scene["folder"]], out, _cfg(samples=2), model=tiny_model,
+    summary = reconstruct([scene["folder"]], out, _cfg(samples=2, refine=True), model=tiny_model,
                           detector=det, progress=False)  # fmt: skip
     assert not summary.failed and len(summary.written) == 1
     folder = out / "face"
@@ -145,7 +145,15 @@ def test_reconstruct_writes_every_output(scene, tiny_model, tmp_path) -> None:
     record = json.loads((folder / "fit.json").read_text())
     assert set(record["files"]) <= names
     assert record["fit"]["landmark_error_px"] < 3.0
-    assert set(record["stage_seconds"]) >= {"detect", "fit", "unwrap", "complete", "export"}
+    assert set(record["stage_seconds"]) >= {"detect", "fit", "refine", "unwrap", "complete",
+                                            "export"}  # fmt: skip
+    refine = record["refine"]  # relightify.reconstruct.refine, kept or not
+    assert refine["enabled"] and len(refine["sh"]) == 9 and refine["seconds"] > 0
+    assert {"kept", "landmark_error_px_before", "landmark_error_px_after",
+            "photometric_rms_before", "photometric_rms_after"} <= set(refine)  # fmt: skip
+    assert record["fit"]["stages"][-1]["stage"] == "refine"
+    kept_error = refine["landmark_error_px_" + ("after" if refine["kept"] else "before")]
+    assert record["fit"]["landmark_error_px"] == pytest.approx(kept_error)
     assert Image.open(folder / "render_input_view.png").size == (SIZE, SIZE)
     assert Image.open(folder / "texture.png").size == (64, 64)
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no partial folder

@@ -8,7 +8,9 @@ complete, so that a folder that exists is always whole). The steps and their mod
    300-W predictor of ``face-recognition-models``, on a copy of the photo at most
    ``--max-fit-side`` pixels across);
 2. the morphable-model fit (:mod:`relightify.reconstruct.fit`): pose, identity, expression and
-   the pinhole camera, in the full photo's pixels;
+   the pinhole camera, in the full photo's pixels; with ``--refine``, the photometric
+   refinement of :mod:`relightify.reconstruct.refine` (kept only when the landmark error does
+   not rise by more than ``--refine-tolerance-px``);
 3. the unwrap (:mod:`relightify.reconstruct.unwrap`): every texel of the layout at
    ``--tex-res`` projected into the full-resolution photo through the fitted mesh (depth test,
    normal-to-view cosine at least ``--min-cos``); the model's partial texture is its box mean
@@ -76,6 +78,14 @@ class ReconstructConfig:
     """Multiply the exported diffuse albedo, where the photo sees it, by the photo's detail
     finer than the model's texels (``outputs.albedo_detail``); the 64 px maps alone lose
     brows, lips and pores."""
+    refine: bool = False
+    """After the landmark fit, refine pose, shape, SH light and albedo photometrically
+    (``relightify.reconstruct.refine``). Off by default: on the measured photos it lowers
+    the pose error but raises the landmark error, so the rejection rule (``--refine-tolerance-px``)
+    keeps the landmark fit (README, "Reconstruction from a photo")."""
+    refine_tolerance_px: float = 0.05
+    """Keep the landmark fit when the refinement raises its landmark error by more than this
+    many pixels (``inf``: always keep the refinement)."""
     min_cos: float = 0.4
     """Unwrap: a texel is observed when its normal faces the camera with at least this cosine."""
     max_fit_side: int = 1024
@@ -232,9 +242,25 @@ def reconstruct_face(
     warnings = list(getattr(fit, "warnings", []))
     box = np.asarray(face.box, float)
     lap("fit")
+    image = photo.image.astype(np.float32) / 255.0
+    refinement: dict = {"enabled": cfg.refine}
+    if cfg.refine:
+        from relightify.reconstruct.refine import RefineConfig, RefineError, refine_fit
+
+        try:
+            refine_cfg = RefineConfig(reject_tolerance_px=cfg.refine_tolerance_px)
+            refined = refine_fit(face_model, fit, image, face.landmarks, refine_cfg)
+        except RefineError as err:
+            refinement.update(kept=False, reason=str(err))
+            warnings.append(f"photometric refinement skipped: {err}")
+        else:
+            fit = refined.fit
+            refinement.update(refined.to_json())
+            if not refined.kept:
+                warnings.append(f"photometric refinement rejected: {refined.reason}")
+        lap("refine")
 
     mesh = face_submesh(face_model.mesh(fit.identity, fit.expression, name="face"))
-    image = photo.image.astype(np.float32) / 255.0
     from relightify.reconstruct.views import geometry_buffers
 
     buffers = geometry_buffers(mesh, fit.camera, image)
@@ -273,6 +299,7 @@ def reconstruct_face(
         "detector_score": float(face.score),
         "face_box": [float(v) for v in box],
         "fit": fit.to_json(),
+        "refine": refinement,
         "model": {"checkpoint": str(cfg.checkpoint or "default"), "res": res},
         "unwrap": {
             "tex_res": cfg.tex_res,
@@ -330,6 +357,8 @@ def check_config(cfg: ReconstructConfig, out: Path) -> None:
         raise ValueError(f"--tex-res must lie in [16, 8192], got {cfg.tex_res}")
     if not 0.0 <= cfg.min_cos < 1.0:
         raise ValueError(f"--min-cos must lie in [0, 1), got {cfg.min_cos}")
+    if not cfg.refine_tolerance_px >= 0.0:
+        raise ValueError(f"--refine-tolerance-px must be at least 0, got {cfg.refine_tolerance_px}")
     if cfg.max_fit_side < 64:
         raise ValueError(f"--max-fit-side must be at least 64, got {cfg.max_fit_side}")
     if cfg.threads is not None and cfg.threads < 1:
