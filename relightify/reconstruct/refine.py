@@ -1,8 +1,8 @@
 """Photometric refinement of a landmark fit: pose, shape, spherical-harmonics light and albedo.
 
-:func:`refine_fit` starts from a :class:`relightify.reconstruct.fit.FitResult` and minimises,
-with torch's autograd on the CPU and Adam (Kingma and Ba, ICLR 2015), the difference between
-the photo and a Lambertian model of it, while the landmark term and the Gaussian priors of
+:func:`refine_fit` starts from a :class:`relightify.reconstruct.fit.FitResult` and minimises
+the difference between the photo and a Lambertian model of it (pose, shape: torch's autograd
+on the CPU and Adam, Kingma and Ba, ICLR 2015; light and albedo: in closed form), while the landmark term and the Gaussian priors of
 :mod:`relightify.reconstruct.fit` keep the fit anchored. It returns a :class:`Refinement`: the
 refined fit, or the landmark fit unchanged when the refinement made the landmark error worse
 (:attr:`RefineConfig.reject_tolerance_px`), and what the stage measured.
@@ -40,12 +40,17 @@ vertex):
         + albedo_smoothness mean_edges ||rho_i - rho_j||^2
         + albedo_symmetry mean_i ||rho_i - rho_m(i)||^2
 
-Steps: (1) light only: L by linear least squares with rho = 1 on the landmark fit's
-geometry, then ``light_iterations`` of Adam on rho and L (geometry fixed): the photometric
-error "before"; (2) ``iterations`` of Adam on everything (expression projected onto [0, 1]
-after each step for a blendshape model, as fit.py bounds it); (3) the landmark error of the
-result, computed as fit.py reports it, against the landmark fit's: the refinement is kept
-only when it is not worse by more than ``reject_tolerance_px``.
+For a fixed geometry, E is quadratic in L given rho and in rho given L once the Huber
+function is replaced by its iteratively reweighted square (weights min(1, d / |r|)): the light
+is a 9 x 9 least-squares solve per channel, the albedo a sparse solve with its two priors
+(conjugate gradients); ``light_rounds`` alternations make "the light and albedo" of a
+geometry. Steps: (1) the light and albedo of the landmark fit's geometry: the photometric
+error "before"; (2) ``iterations`` Adam steps on the rotation vector (a left increment of the
+fit's R), the translation, identity and expression (projected onto [0, 1] after each step for
+a blendshape model, as fit.py bounds it), the light and albedo re-solved every
+``appearance_every`` steps; (3) the light and albedo of the final geometry (the error
+"after"), and its landmark error computed as fit.py reports it, against the landmark fit's:
+the refinement is kept only when it is not worse by more than ``reject_tolerance_px``.
 
 The optimisation runs on a crop of the photo around the landmarks, resampled so that the
 crop's longer side is at most ``work_px`` pixels (the camera's K scaled and shifted to it);
