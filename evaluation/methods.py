@@ -10,7 +10,9 @@ the context's mean reflectance maps; the samplers predict all four maps in one p
     mirror      hidden texels take their mirror texel (u -> 1 - u) where that is observed; the
                 rest is filled smoothly (pull-push)
     biharmonic  scikit-image's ``inpaint_biharmonic`` of the hidden texels
-    score_sde, repaint, mcg, mcg_ddim   the model's samplers (``relightify.complete``)
+    score_sde, repaint, mcg, mcg_ddim   the model's samplers (``relightify.complete``): the
+                observed texels put back seamlessly (``Context.seamless``), optionally the
+                per-texel mean of several draws (``Context.posterior_samples``)
 
 Reflectance baselines (``reflectance_baselines``): the train split's mean maps, a classical
 delighting of the partial texture (diffuse albedo), and the flat normal (0, 0, 1).
@@ -66,6 +68,10 @@ class Context:
     model: object | None = None
     quick: bool = False
     repaint_levels: int = 100
+    seamless: bool = True
+    """Samplers: observed texels put back with ``seamless_paste`` (else a plain paste)."""
+    posterior_samples: int = 1
+    """Samplers: completions per input, averaged per texel (the posterior mean); 1: one draw."""
 
 
 @dataclass
@@ -161,9 +167,12 @@ def _sampler(name: str, batch: Batch, context: Context, seed: int) -> MethodResu
     known = torch.from_numpy(batch.known.astype(np.float32))[:, None]
     layout = torch.from_numpy(context.layout_mask.astype(np.float32))[None, None]
     params = sampler_params(name, context.quick, context.repaint_levels)
+    k = context.posterior_samples
     result = complete(model, maps, {"texture": known}, layout_mask=layout, algorithm=name,
-                      params=params, seed=seed)  # fmt: skip
+                      params=params, seed=seed, samples=k,
+                      seamless=context.seamless)  # fmt: skip
     out = result.unit_maps().permute(0, 2, 3, 1).cpu().numpy().astype(np.float32)
+    out = out.reshape(n, k, *out.shape[1:]).mean(1)  # row i * k + j is draw j of input i
     return MethodResult(out, result.model_calls, result.seconds)
 
 

@@ -12,14 +12,14 @@ layout's mask: every sample of a rendered dataset has the same one).
 **Seam** (1d): each test sample's texture observed on one side of the face only: the face
 texels with u < 0.5 + ``--margin`` (u = (column + 0.5) / W; the layout is mirror-symmetric
 about u = 0.5, so this is one half of the face and a strip of the other, as a three-quarter
-view sees it), completed with ``relightify.complete.DEFAULT_ALGORITHM`` (observed texels
-pasted back). The colour step across the known-mask edge (``edge_step``): along each row of
-texels, at every place where an observed face texel meets a hidden face texel, the mean colour
-of the ``--ring`` (2) face texels just inside the observed region against the ``--ring`` just
-outside it, |mean_in - mean_out| averaged over the channels and then over every such edge of
-the sample. The same on the ground-truth texture at the same places; criterion: mean step of
-the completions over mean step of the truths at most 1.5. For context, the PSNR of the
-completed texture over the hidden face texels.
+view sees it), completed with ``relightify.complete.DEFAULT_ALGORITHM`` (observed texels pasted
+back, seamlessly unless ``--no-seamless``). The colour step across the known-mask edge
+(``edge_step``): along each row of texels, at every place where an observed face texel meets a
+hidden face texel, the mean colour of the ``--ring`` (2) face texels just inside the observed
+region against the ``--ring`` just outside it, |mean_in - mean_out| averaged over the channels
+and then over every such edge of the sample. The same on the ground-truth texture at the same
+places; criterion: mean step of the completions over mean step of the truths at most 1.5. For
+context, the PSNR of the completed texture over the hidden face texels.
 
 Writes ``OUT/table.md``, ``table.csv``, ``table.tex``, ``config.json``, ``per_sample.csv``
 (the seam figures of every test sample) and ``prior_checks.png`` (the face-mean colour of the
@@ -80,6 +80,9 @@ class PriorChecksConfig:
     mcg_ddim, 1,000 for ddpm)."""
     n: int = 0
     """Test samples for the seam (the first n of the split); 0: all of them."""
+    seamless: bool = True
+    """Seam check: observed texels put back with ``seamless_paste`` (the default of
+    ``relightify.complete``); --no-seamless: a plain paste."""
     margin: float = 0.05
     """The observed side: face texels with u < 0.5 + margin."""
     ring: int = 2
@@ -265,7 +268,7 @@ def _seam(model, split, cfg: PriorChecksConfig, bar) -> tuple[list[SeamResult], 
             model, maps, {"texture": torch.from_numpy(known[:, None].astype(np.float32))},
             layout_mask=torch.from_numpy(face[:, None].astype(np.float32)),
             algorithm=DEFAULT_ALGORITHM, params=default_params(DEFAULT_ALGORITHM,
-            num_steps=cfg.steps), seed=cfg.seed * 1000 + b,
+            num_steps=cfg.steps), seed=cfg.seed * 1000 + b, seamless=cfg.seamless,
             callback=lambda _info: bar.update(1),
         )  # fmt: skip
         done = result.unit_maps().permute(0, 2, 3, 1).detach().numpy()

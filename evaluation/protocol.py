@@ -30,6 +30,7 @@ __all__ = [
     "area_downsample",
     "build_inputs",
     "choose_samples",
+    "pick_samples",
 ]
 
 YAWS = (0, 30, -30, 60, -60, 90, -90)
@@ -182,6 +183,21 @@ def choose_samples(
         want = maps[i % len(maps)]
         options = sorted(by_subject[subject], key=lambda r: (r["envmap"] != want, r["id"]))
         chosen.append(options[0])
+    return chosen
+
+
+def pick_samples(manifest: dict, split: str, ids: tuple[str, ...] | list[str]) -> list[dict]:
+    """The samples named by ``ids`` (in that order), each checked to be in ``split``."""
+    by_id = {r["id"]: r for r in manifest["samples"]}
+    chosen = []
+    for sample_id in ids:
+        record = by_id.get(sample_id)
+        if record is None:
+            raise ProtocolError(f"--ids: no sample {sample_id!r} in the dataset")
+        if record["split"] != split:
+            raise ProtocolError(f"--ids: {sample_id} is in the {record['split']} split, not"
+                                f" {split}")  # fmt: skip
+        chosen.append(record)
     return chosen
 
 

@@ -29,6 +29,7 @@ from evaluation.protocol import (
     ProtocolInputs,
     build_inputs,
     choose_samples,
+    pick_samples,
     read_manifest,
 )
 from uvmaps.cli import invocation
@@ -41,6 +42,7 @@ __all__ = [
     "evaluate",
     "metrics_rows",
     "read_metrics",
+    "score",
     "write_metrics",
 ]
 
@@ -60,6 +62,9 @@ class EvalConfig:
     samples: int = 4
     """Test samples (one per subject, the split's maps alternating)."""
     split: str = "test"
+    ids: tuple[str, ...] = ()
+    """Explicit sample ids of the split (e.g. those whose inputs are cached) instead of the
+    first ``--samples``; in the order given (it sets each sample's seed)."""
     exclude_train_of: tuple[Path, ...] = ()
     """Datasets whose train-split subjects are skipped (by subject name: datasets made with the
     same seed share their faces), e.g. the dataset an older checkpoint was trained on, so that
@@ -68,6 +73,12 @@ class EvalConfig:
     """Methods to run (classical baselines and the model's samplers)."""
     repaint_levels: int = 100
     """RePaint's levels (jump length and count 10 x 10: about 9.6 model calls a level)."""
+    seamless: bool = True
+    """Samplers: put the observed texels back with ``seamless_paste`` (no colour step at the
+    mask edge); --no-seamless: a plain paste, as before."""
+    posterior_samples: int = 1
+    """Samplers: draws per input whose per-texel mean is scored (the posterior mean, the
+    least-squares estimate); 1: a single draw, as the paper."""
     yaws: tuple[int, ...] = YAWS
     seed: int = 0
     threads: int = 2
@@ -149,7 +160,11 @@ class Evaluation:
             exclude: set[str] = set()
             for other in cfg.exclude_train_of:
                 exclude |= set(read_manifest(other)["splits"]["train"]["subjects"])
-            self.records = choose_samples(self.manifest, cfg.split, cfg.num_samples(), exclude)
+            if cfg.ids:
+                self.records = pick_samples(self.manifest, cfg.split, cfg.ids)
+            else:
+                self.records = choose_samples(self.manifest, cfg.split, cfg.num_samples(),
+                                              exclude)  # fmt: skip
         checkpoint = Path(cfg.checkpoint or DEFAULT_CHECKPOINT)
         needs_model = any(m in M.SAMPLERS for m in cfg.methods)
         self.model = LatentModel.from_checkpoint(checkpoint) if needs_model else None
@@ -165,7 +180,10 @@ class Evaluation:
         from datagen.face_model import FaceModel
 
         layout = FaceModel.default().face_mask_texture(res)
-        self.context = M.Context(mean_maps, layout, self.model, cfg.quick, cfg.repaint_levels)
+        if cfg.posterior_samples < 1:
+            raise ValueError(f"--posterior-samples must be at least 1, got {cfg.posterior_samples}")
+        self.context = M.Context(mean_maps, layout, self.model, cfg.quick, cfg.repaint_levels,
+                                 cfg.seamless, cfg.posterior_samples)  # fmt: skip
         # The inputs depend on the dataset as much as on the protocol: two datasets share
         # sample ids (subject index and map slot) but not their subjects' maps or lighting.
         # Keyed by the manifest's config and samples, not its bytes (its code_version stamp
@@ -180,10 +198,19 @@ class Evaluation:
             root = cfg.cache / f"uvdb-{_key([str(cfg.uvdb.resolve()), res])}"
         self.input_dir = root / "inputs"
         ckpt = _file_digest(checkpoint) if self.model is not None else None
-        self.method_dirs = {
-            m: root / f"{m}-{_key([m, ckpt, cfg.quick, cfg.repaint_levels, cfg.seed, cfg.data])}"
-            for m in cfg.methods
-        }
+        self.method_dirs = {m: root / f"{m}-{_key(self._method_key(m, ckpt))}" for m in cfg.methods}
+
+    def _method_key(self, method: str, ckpt: str | None) -> list:
+        """Everything that changes a method's completions. The sampler options added later
+        (seamless paste, posterior samples) enter only when they differ from the plain
+        single-draw paste of the first version, so that its cached completions stay valid."""
+        cfg = self.cfg
+        key = [method, ckpt, cfg.quick, cfg.repaint_levels, cfg.seed, cfg.data]
+        if method in M.SAMPLERS:
+            extra = {"seamless": cfg.seamless, "posterior_samples": cfg.posterior_samples}
+            if extra != {"seamless": False, "posterior_samples": 1}:
+                key.append(extra)
+        return key
 
     def inputs(self, record: dict, index: int) -> ProtocolInputs:
         if self.uvdb is not None:
@@ -219,8 +246,10 @@ class Evaluation:
         return record
 
 
-def _score(inputs: ProtocolInputs, yaw: int, method: str, maps: np.ndarray, calls: float,
-           seconds: float) -> Row:  # fmt: skip
+def score(inputs: ProtocolInputs, yaw: int, method: str, maps: np.ndarray, calls: float,
+          seconds: float) -> Row:  # fmt: skip
+    """One metrics row: ``maps`` (res, res, 10) in model space, completed from the ``yaw``
+    view of ``inputs``, scored over the face region (``evaluation/PROTOCOL.md``)."""
     face = inputs.face_mask
     known = inputs.known[yaw] & face
     hidden = face & ~known
@@ -268,13 +297,13 @@ def evaluate(cfg: EvalConfig, extra_methods=None, examples: list | None = None) 
             done = ev.completions(method, inputs, index)
             shown[method] = done["maps"]
             for j, yaw in enumerate(inputs.partial):
-                rows.append(_score(inputs, yaw, method, done["maps"][j], done["calls"],
+                rows.append(score(inputs, yaw, method, done["maps"][j], done["calls"],
                                    done["seconds"]))  # fmt: skip
             bar.update(1)
         for name, fn in (extra_methods or {}).items():
             maps = [fn(inputs, yaw, ev.context) for yaw in inputs.partial]
             pairs = zip(inputs.partial, maps, strict=True)
-            rows += [_score(inputs, yaw, name, m, 0.0, 0.0) for yaw, m in pairs]
+            rows += [score(inputs, yaw, name, m, 0.0, 0.0) for yaw, m in pairs]
             shown[name] = np.stack(maps)
         if examples is not None and index == 0:
             examples.append((inputs, shown))

@@ -28,7 +28,7 @@ import torch
 from relightify.denoiser import CountingDenoiser, EpsDenoiser
 from relightify.inpaint import algorithm as sampler_module
 from relightify.inpaint.constraint import Constraint
-from relightify.inpaint.latent_constraint import encode_partial, paste_observed
+from relightify.inpaint.latent_constraint import encode_partial, paste_observed, seamless_paste
 from uvmaps.conventions import from_network
 
 __all__ = ["DEFAULT_ALGORITHM", "Completion", "complete", "default_params", "sample_prior"]
@@ -109,6 +109,7 @@ def complete(
     samples: int = 1,
     seed: int = 0,
     paste_known: bool = True,
+    seamless: bool = True,
     callback: Callable[[dict], None] | None = None,
 ) -> Completion:
     """Complete partial maps with one of ``relightify.inpaint``'s samplers.
@@ -119,7 +120,10 @@ def complete(
     layout_mask: (B|1, 1, res, res) the UV layout's face region (holes are filled only inside
     it; pass it whenever the layout has a background); params: the sampler's ``Params``
     (default: its defaults); samples: completions per input, each from its own start noise;
-    seed: of the start noise and every step's noise; callback: gets every step's report."""
+    seed: of the start noise and every step's noise; paste_known: put the observed texels back
+    into the decoded maps; seamless: do it with ``seamless_paste`` (the completion's level
+    matched to the observed texels around each hole, no colour step at the mask edge; README,
+    "Seamless paste") instead of a plain replacement; callback: gets every step's report."""
     if samples < 1:
         raise ValueError(f"samples must be at least 1, got {samples}")
     mod = sampler_module(algorithm)
@@ -144,7 +148,14 @@ def complete(
             k: (v.repeat_interleave(samples, 0) if samples > 1 and v.shape[0] > 1 else v)
             for k, v in observed.items()
         }
-        decoded = paste_observed(decoded, partial.to(decoded), known, model.map_channels)
+        if seamless:
+            region = layout
+            if region is not None and samples > 1 and region.shape[0] > 1:
+                region = region.repeat_interleave(samples, 0)
+            decoded = seamless_paste(decoded, partial.to(decoded), known, model.map_channels,
+                                     region)  # fmt: skip
+        else:
+            decoded = paste_observed(decoded, partial.to(decoded), known, model.map_channels)
     return Completion(
         decoded,
         z0,

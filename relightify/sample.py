@@ -84,6 +84,9 @@ class SampleConfig:
     """RePaint: passes through each resampling point."""
     paste_known: bool = True
     """Paste the observed texels back into the decoded maps."""
+    seamless: bool = True
+    """Paste them seamlessly (``seamless_paste``: the completion's level matched to the observed
+    texels, no colour step at the mask edge); --no-seamless: replace them plainly."""
     seed: int = 0
     """Seed of the start noise and of every step's noise."""
     device: str = "cpu"
@@ -208,7 +211,7 @@ def _complete(cfg: SampleConfig, model, name: str, params) -> dict:
     layout = torch.from_numpy(_layout(cfg, res))[None, None].float()
     result = complete(
         model, maps, observed, layout_mask=layout, algorithm=name, params=params,
-        seed=cfg.seed, paste_known=cfg.paste_known,
+        seed=cfg.seed, paste_known=cfg.paste_known, seamless=cfg.seamless,
     )  # fmt: skip
     out_maps = _to_disk(result.maps[0], model.map_channels)
     _write_maps(cfg.out, out_maps)

@@ -8,7 +8,7 @@ import torch
 from relightify.complete import complete, default_params, sample_prior
 from relightify.denoiser import EpsDenoiser
 from relightify.inpaint import algorithm
-from relightify.inpaint.latent_constraint import encode_partial, paste_observed
+from relightify.inpaint.latent_constraint import encode_partial, paste_observed, seamless_paste
 from relightify.model import LatentModel
 
 
@@ -32,8 +32,12 @@ def test_complete_equals_the_pieces_by_hand() -> None:
     den = EpsDenoiser(model.unet_eps, model.schedule)
     z0 = algorithm("mcg_ddim").sample(den, z_T, model.schedule, constraint, params, generator=g)
     with torch.no_grad():
-        decoded = paste_observed(model.decode(z0), maps, observed, model.map_channels)
+        raw = model.decode(z0)
+    decoded = seamless_paste(raw, maps, observed, model.map_channels)
     assert torch.equal(result.latents, z0) and torch.equal(result.maps, decoded)
+    plain = complete(model, maps, observed, algorithm="mcg_ddim", params=params, seed=5,
+                     seamless=False)  # fmt: skip
+    assert torch.equal(plain.maps, paste_observed(raw, maps, observed, model.map_channels))
     assert result.model_calls == 4 and len(result.step_seconds) == 4
     assert len(result.residuals) == 4
     a, b = model.map_channels["texture"]

@@ -188,6 +188,20 @@ def test_table_commands_quick_end_to_end(tiny_dataset: Path, tmp_path: Path) -> 
     again = _run("evaluation.multipie_table", "--from-metrics", "--out", str(tmp_path / "mp"))
     assert again.returncode == 0, again.stderr
     assert (tmp_path / "mp" / "table.md").read_text() == md
+    # The ablation: the classical completions from the cache, the sampler's draws once.
+    ab = _run("evaluation.ablation", *common, "--draws", "2", "--out", str(tmp_path / "ab"))
+    assert ab.returncode == 0, ab.stderr
+    rows = list(csv.DictReader(open(tmp_path / "ab" / "metrics.csv")))
+    assert {r["method"] for r in rows} == {
+        *M.CLASSICAL,
+        "train mean maps",
+        "one draw, plain paste",
+        "one draw, seamless paste",
+        "mean of 2, plain paste",
+        "mean of 2, seamless paste",
+    }
+    assert len(rows) == 2 * 3 * 8
+    assert "vs best classical" in (tmp_path / "ab" / "table.md").read_text()
 
 
 def test_table_command_errors_are_one_line(tmp_path: Path) -> None:
@@ -269,3 +283,77 @@ def test_config_with_paths_in_tuples_is_recorded_as_json() -> None:
     cfg = EvalConfig(exclude_train_of=(Path("data/default"),))
     record = json.loads(json.dumps(asdict(cfg), default=_jsonable))
     assert record["exclude_train_of"] == ["data/default"] and record["data"] == "data/compact"
+
+
+def test_pick_samples_keeps_the_order_and_names_bad_ids() -> None:
+    from evaluation.protocol import ProtocolError, pick_samples
+
+    manifest = {"samples": [{"id": "a", "split": "test"}, {"id": "b", "split": "test"},
+                            {"id": "c", "split": "train"}]}  # fmt: skip
+    assert [r["id"] for r in pick_samples(manifest, "test", ["b", "a"])] == ["b", "a"]
+    with pytest.raises(ProtocolError, match="'z'"):
+        pick_samples(manifest, "test", ["z"])
+    with pytest.raises(ProtocolError, match="c is in the train split"):
+        pick_samples(manifest, "test", ["c"])
+
+
+def _tiny_batch(res: int, n: int = 2) -> M.Batch:
+    g = np.random.default_rng(0)
+    partial = g.uniform(0.2, 0.8, (n, res, res, 3)).astype(np.float32)
+    known = np.zeros((n, res, res), bool)
+    known[:, :, : res // 2] = True
+    partial[~known] = 0.0
+    return M.Batch(partial, known, np.ones((n, res, res), bool))
+
+
+def test_sampler_posterior_mean_is_the_mean_of_the_draws() -> None:
+    """Context.posterior_samples: the scored maps are the per-texel mean of the draws that
+    relightify.complete returns for the same inputs and seed."""
+    import torch
+
+    from relightify.complete import complete
+    from relightify.model import LatentModel
+    from uvmaps.conventions import to_network
+
+    torch.set_num_threads(1)
+    model = LatentModel.random("tiny", seed=0)
+    res = model.res
+    batch = _tiny_batch(res)
+    layout = np.ones((res, res), bool)
+    ctx = M.Context(np.zeros((res, res, 10), np.float32), layout, model, quick=True,
+                    posterior_samples=3)  # fmt: skip
+    got = M.run_method("mcg_ddim", batch, ctx, seed=4).maps
+    maps = torch.zeros(2, 10, res, res)
+    maps[:, :3] = to_network(torch.from_numpy(batch.partial).permute(0, 3, 1, 2))
+    known = torch.from_numpy(batch.known.astype(np.float32))[:, None]
+    ref = complete(model, maps, {"texture": known}, layout_mask=torch.ones(1, 1, res, res),
+                   algorithm="mcg_ddim", params=M.sampler_params("mcg_ddim", True), samples=3,
+                   seed=4)  # fmt: skip
+    draws = ref.unit_maps().permute(0, 2, 3, 1).numpy().reshape(2, 3, res, res, 10)
+    assert got.shape == (2, res, res, 10)
+    np.testing.assert_allclose(got, draws.mean(1), atol=1e-6)
+    assert not np.allclose(draws[:, 0], draws[:, 1])  # the draws differ: a mean, not a copy
+
+
+def test_ablation_variants_from_the_same_draws() -> None:
+    from evaluation.ablation import VARIANTS, variant_maps
+
+    res, k = 8, 3
+    batch = _tiny_batch(res)
+    g = np.random.default_rng(1)
+    draws = g.uniform(0.0, 1.0, (2, k, res, res, 10)).astype(np.float32)
+    layout = np.ones((res, res), bool)
+    out = {v: variant_maps(draws, batch.partial, batch.known, layout, v) for v in VARIANTS}
+    known = batch.known[..., None]
+    for v, maps in out.items():  # every variant keeps the observed texels
+        np.testing.assert_allclose(maps[..., :3][np.broadcast_to(known, maps[..., :3].shape)],
+                                   batch.partial[np.broadcast_to(known, batch.partial.shape)],
+                                   atol=1e-6, err_msg=v)  # fmt: skip
+    plain_one = np.where(known, batch.partial, draws[:, 0, ..., :3])
+    np.testing.assert_allclose(out["one draw, plain paste"][..., :3], plain_one, atol=1e-6)
+    plain_mean = np.where(known, batch.partial, draws.mean(1)[..., :3])
+    np.testing.assert_allclose(out["mean of K, plain paste"][..., :3], plain_mean, atol=1e-6)
+    # Reflectance is not observed: the mean of K draws, untouched by either paste.
+    np.testing.assert_allclose(out["mean of K, seamless paste"][..., 3:], draws.mean(1)[..., 3:],
+                               atol=1e-6)  # fmt: skip
+    assert not np.allclose(out["one draw, seamless paste"], out["one draw, plain paste"])

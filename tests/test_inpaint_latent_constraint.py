@@ -1,5 +1,5 @@
 """Encode-side helpers: conservative mask downsampling, hole filling, constraints from a
-partial texture (channel-wise), paste-back after decoding."""
+partial texture (channel-wise), paste-back after decoding (plain and seamless)."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from relightify.inpaint.latent_constraint import (
     encode_partial,
     fill_holes,
     paste_observed,
+    seamless_paste,
 )
 from relightify.model import LatentModel
 from tests.inpaint_helpers import single_thread  # noqa: F401 (autouse fixture)
@@ -177,3 +178,68 @@ def test_paste_observed(model: LatentModel) -> None:
     assert torch.equal(out[:, :3, :4], torch.ones(1, 3, 4, res))
     assert torch.equal(out[:, :3, 4:], torch.zeros(1, 3, res - 4, res))
     assert torch.equal(out[:, 3:], torch.zeros(1, 7, res, res))
+
+
+CHANNELS = {"texture": (0, 3), "diffuse_albedo": (3, 6), "specular_albedo": (6, 7),
+            "normals": (7, 10)}  # fmt: skip
+
+
+def _maps(texture: torch.Tensor) -> torch.Tensor:
+    maps = torch.zeros(texture.shape[0], 10, *texture.shape[-2:], dtype=texture.dtype)
+    maps[:, :3] = texture
+    return maps
+
+
+def test_seamless_paste_removes_a_constant_offset_exactly() -> None:
+    """A completion that is the truth plus a colour offset in the holes: the Poisson paste keeps
+    its differences and takes its level from the observed texels, so it returns the truth (up
+    to the weak tie to the completion), while a plain paste keeps the offset."""
+    g = torch.Generator().manual_seed(1)
+    h = w = 24
+    yy, xx = torch.meshgrid(torch.arange(h), torch.arange(w), indexing="ij")
+    truth = torch.stack([torch.sin(xx / 4.0) + yy / 30.0, torch.cos(yy / 5.0), xx * yy / 400.0])
+    truth = (truth + 0.05 * torch.rand(3, h, w, generator=g))[None].double()
+    known = (xx < 10).double()[None, None]  # one-sided: the left part observed
+    layout = ((xx > 1) & (yy > 1) & (yy < h - 2)).double()[None, None]
+    offset = torch.tensor([0.3, -0.2, 0.1], dtype=torch.double).reshape(1, 3, 1, 1)
+    completion = _maps(truth + offset)
+    partial = _maps(truth * known)
+    observed = {"texture": known}
+    out = seamless_paste(completion, partial, observed, CHANNELS, layout)
+    inside = layout[0, 0] > 0.5
+    err = (out[0, :3] - truth[0]).abs()[:, inside].max()
+    assert err < 1e-3
+    plain = paste_observed(completion, partial, observed, CHANNELS)
+    hole = inside & (known[0, 0] < 0.5)
+    assert torch.allclose((plain[0, :3] - truth[0])[:, hole].mean(1), offset.flatten())
+    # Outside the layout as a plain paste, and the unobserved maps as they were completed.
+    assert torch.equal(out[0, :3][:, ~inside], plain[0, :3][:, ~inside])
+    assert torch.equal(out[:, 3:], completion[:, 3:])
+
+
+def test_seamless_paste_interpolates_linearly_between_two_observed_ends() -> None:
+    """A flat completion in a strip between two observed columns of different values: the
+    harmonic solution of a 1-D Laplace equation is the straight line between them."""
+    h, w = 3, 12
+    known = torch.zeros(1, 1, h, w, dtype=torch.double)
+    known[..., 0] = known[..., -1] = 1.0
+    partial = torch.zeros(1, 10, h, w, dtype=torch.double)
+    partial[:, :3, :, 0], partial[:, :3, :, -1] = 0.2, 0.8
+    completion = torch.full((1, 10, h, w), 0.5, dtype=torch.double)
+    out = seamless_paste(completion, partial, {"texture": known}, CHANNELS, tie=0.0)
+    line = 0.2 + 0.6 * torch.arange(w, dtype=torch.double) / (w - 1)
+    assert torch.allclose(out[0, 0], line.expand(h, w), atol=1e-9)
+
+
+def test_seamless_paste_keeps_holes_that_see_no_observed_texel() -> None:
+    """A hole region cut off from every observed texel by the layout keeps the completion."""
+    h, w = 8, 16
+    known = torch.zeros(1, 1, h, w, dtype=torch.double)
+    known[..., :4] = 1.0
+    layout = torch.ones(1, 1, h, w, dtype=torch.double)
+    layout[..., 8] = 0.0  # a wall: columns 9.. are not connected to the observed ones
+    completion = torch.rand(1, 10, h, w, generator=torch.Generator().manual_seed(2)).double()
+    partial = torch.zeros_like(completion)
+    out = seamless_paste(completion, partial, {"texture": known}, CHANNELS, layout)
+    assert torch.allclose(out[0, :3, :, 9:], completion[0, :3, :, 9:], atol=1e-9)
+    assert torch.equal(out[0, :3, :, :4], partial[0, :3, :, :4])

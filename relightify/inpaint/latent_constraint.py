@@ -12,7 +12,9 @@ Latent inpainting leaks at the mask border unless three things are done:
    that corrupts the known cells themselves (measured figures: README, "Inpainting
    samplers");
 3. after decoding, the observed texels can be pasted back (``paste_observed``), since the
-   autoencoder does not reproduce them exactly.
+   autoencoder does not reproduce them exactly; ``seamless_paste`` does it without the colour
+   step that a plain paste leaves at the mask edge (the completion's gradients are kept in the
+   holes, its level is taken from the observed texels around them).
 
 Maps are (B, 10, H, W) in [-1, 1] in the model's channel order; groups ("texture",
 "diffuse_albedo", "specular_albedo", "normals") are named by the model's ``map_channels`` and
@@ -25,6 +27,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Protocol
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -36,6 +39,7 @@ __all__ = [
     "encode_partial",
     "fill_holes",
     "paste_observed",
+    "seamless_paste",
 ]
 
 
@@ -158,3 +162,95 @@ def paste_observed(
         known = (m > 0.5).to(maps.dtype)
         out[:, a:b] = known * partial[:, a:b] + (1.0 - known) * maps[:, a:b]
     return out
+
+
+def _hole_system(hole: np.ndarray, region: np.ndarray, tie: float):
+    """The 5-point Poisson system of Perez, Gangnet and Blake (2003, "Poisson image editing",
+    Eq. 7) on the holes: for each hole texel p and each neighbour q in the region, the equation
+    X_p - X_q = v_pq; neighbours outside the region are left out (a Neumann border). Returns the
+    factorised matrix (with ``tie`` on the diagonal: X_p is pulled weakly towards the guide, so
+    that a hole with no observed neighbour keeps the guide), the hole indices, and per direction
+    (dy, dx) the neighbour masks (hole neighbour, observed neighbour)."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spl
+
+    h, w = hole.shape
+    index = np.full(hole.shape, -1, dtype=np.int64)
+    index[hole] = np.arange(int(hole.sum()))
+    rows, cols, diag = [], [], np.full(int(hole.sum()), tie)
+    links = []
+    ys, xs = np.nonzero(hole)
+    for dy, dx in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+        qy, qx = ys + dy, xs + dx
+        inside = (qy >= 0) & (qy < h) & (qx >= 0) & (qx < w)
+        qy, qx = np.clip(qy, 0, h - 1), np.clip(qx, 0, w - 1)
+        in_region = inside & region[qy, qx]
+        to_hole = in_region & hole[qy, qx]
+        to_known = in_region & ~hole[qy, qx]
+        diag += in_region
+        rows.append(np.nonzero(to_hole)[0])
+        cols.append(index[qy[to_hole], qx[to_hole]])
+        links.append((qy, qx, to_hole, to_known))
+    n = len(diag)
+    off = sp.csr_matrix(
+        (-np.ones(sum(len(r) for r in rows)), (np.concatenate(rows), np.concatenate(cols))),
+        shape=(n, n),
+    )
+    matrix = (sp.diags(diag) + off).tocsc()
+    return spl.splu(matrix), (ys, xs), links
+
+
+def seamless_paste(
+    maps: torch.Tensor,
+    partial: torch.Tensor,
+    observed: Mapping[str, torch.Tensor],
+    map_channels: Mapping[str, tuple[int, int]],
+    layout_mask: torch.Tensor | None = None,
+    tie: float = 1e-7,
+) -> torch.Tensor:
+    """maps (decoded completions), partial (B, 10, H, W) -> maps with each observed group's
+    observed texels replaced by the input's and its hole texels (unobserved, inside the layout)
+    re-solved as a Poisson equation (Perez et al. 2003, seamless cloning with the completion as
+    the source): the completion's own differences between neighbouring texels are kept (across
+    the mask edge too, where the completion's value at the observed texel is the decoder's
+    reconstruction of it), the observed texels are the boundary values, and outside the layout
+    nothing changes. A plain paste
+    (``paste_observed``) leaves the decoder's colour offset as a step at the mask edge; here the
+    offset is spread smoothly over the holes instead (a harmonic correction field).
+
+    layout_mask (B|1, 1, H, W): the region the equation lives in (None: the whole map); tie:
+    the weak pull of each hole texel towards the completion (a hole region with no observed
+    neighbour keeps the completion)."""
+    out = paste_observed(maps, partial, observed, map_channels)
+    b, _, h, w = maps.shape
+    region = (
+        np.ones((b, h, w), bool)
+        if layout_mask is None
+        else (layout_mask > 0.5).expand(b, 1, h, w)[:, 0].cpu().numpy()
+    )
+    guide_all = maps.detach().cpu().double().numpy()
+    result = out.detach().cpu().double().numpy()
+    cache: dict[bytes, tuple] = {}
+    for name, m in observed.items():
+        a, c = map_channels[name]
+        known = (m > 0.5).expand(b, 1, h, w)[:, 0].cpu().numpy()
+        for i in range(b):
+            hole = region[i] & ~known[i]
+            if not hole.any() or not known[i].any():
+                continue
+            key = hole.tobytes() + region[i].tobytes()
+            if key not in cache:
+                cache[key] = _hole_system(hole, region[i], tie)
+            solver, (ys, xs), links = cache[key]
+            guide = guide_all[i, a:c].transpose(1, 2, 0)  # (H, W, C)
+            fixed = result[i, a:c].transpose(1, 2, 0)
+            g_p = guide[ys, xs]
+            rhs = tie * g_p
+            for qy, qx, to_hole, to_known in links:
+                # X_p - X_q = v_pq, v_pq = the completion's own difference on every edge
+                # (X_q fixed to the input's texel where q is observed).
+                rhs += (to_hole | to_known)[:, None] * (g_p - guide[qy, qx])
+                rhs += to_known[:, None] * fixed[qy, qx]
+            view = result[i, a:c]  # (C, H, W), a view into result
+            view[:, ys, xs] = solver.solve(rhs).T
+    return torch.from_numpy(result).to(out)
