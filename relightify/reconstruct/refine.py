@@ -2,8 +2,9 @@
 
 :func:`refine_fit` starts from a :class:`relightify.reconstruct.fit.FitResult` and minimises
 the difference between the photo and a Lambertian model of it (pose, shape: torch's autograd
-on the CPU and Adam, Kingma and Ba, ICLR 2015; light and albedo: in closed form), while the landmark term and the Gaussian priors of
-:mod:`relightify.reconstruct.fit` keep the fit anchored. It returns a :class:`Refinement`: the
+on the CPU and Adam, Kingma and Ba, ICLR 2015; light and albedo: in closed form), while the
+landmark term and the Gaussian priors of :mod:`relightify.reconstruct.fit` keep the fit
+anchored. It returns a :class:`Refinement`: the
 refined fit, or the landmark fit unchanged when the refinement made the landmark error worse
 (:attr:`RefineConfig.reject_tolerance_px`), and what the stage measured.
 
