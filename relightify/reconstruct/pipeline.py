@@ -80,9 +80,10 @@ class ReconstructConfig:
     brows, lips and pores."""
     refine: bool = False
     """After the landmark fit, refine pose, shape, SH light and albedo photometrically
-    (``relightify.reconstruct.refine``). Off by default: on the measured photos it lowers
-    the pose error but raises the landmark error, so the rejection rule (``--refine-tolerance-px``)
-    keeps the landmark fit (README, "Reconstruction from a photo")."""
+    (``relightify.reconstruct.refine``). Off by default: measured (README), it lowers the
+    pose error on synthetic photos but raises the landmark error, so the rejection rule
+    keeps the landmark fit on every measured photo; ``--refine --refine-tolerance-px inf``
+    keeps the refinement."""
     refine_tolerance_px: float = 0.05
     """Keep the landmark fit when the refinement raises its landmark error by more than this
     many pixels (``inf``: always keep the refinement)."""
