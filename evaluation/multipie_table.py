@@ -6,18 +6,22 @@ inputs and seeds, and scored over the face region of the layout against the mult
 (and the dataset's normal-view texture). Writes ``OUT/metrics.csv`` (one row per sample,
 method and yaw), ``table.md``, ``table.csv``, ``table.tex`` and ``psnr_by_yaw.png``, all from
 the metrics alone (``--from-metrics`` rebuilds them without computing), and ``config.json``.
+With ``--fitted`` each photo is unwrapped through the geometry fitted to it (the whole
+single-photo pipeline); ``fits.csv`` and the tables then say how many photos of each yaw were
+fitted (a yaw averages its fitted photos only).
 
     python -m evaluation.multipie_table                 # the default run (see README)
     python -m evaluation.multipie_table --quick --out /tmp/mp   # a 2-subject smoke run
     python -m evaluation.multipie_table --from-metrics  # tables again from metrics.csv
+    python -m evaluation.multipie_table --fitted --out results/multipie_table_fitted
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from evaluation.runner import EvalConfig, command_main, metrics_rows
-from evaluation.tables import Table, mean_of, plot_by_yaw, write_tables
+from evaluation.runner import EvalConfig, command_main, metrics_rows, read_fits
+from evaluation.tables import Table, fit_note, fit_table, mean_of, plot_by_yaw, write_tables
 
 __all__ = ["PUBLISHED", "main", "make_tables"]
 
@@ -34,7 +38,9 @@ def _by_yaw(rows, method, column, yaws) -> list[float]:
     return [mean_of(rows, column, method=method, yaw=lambda y, a=a: abs(y) == a) for a in yaws]
 
 
-def make_tables(rows: list[dict]) -> list[Table]:
+def make_tables(rows: list[dict], fits: list[dict] | None = None) -> list[Table]:
+    """The tables of ``table.md`` from metrics rows; ``fits`` (``fits.csv``, a fitted
+    geometry): a note on each table and the fit table."""
     methods = list(dict.fromkeys(r["method"] for r in rows))
     yaws = sorted({abs(r["yaw"]) for r in rows})
     heads = [f"±{a}°" if a else "0°" for a in yaws]
@@ -66,11 +72,15 @@ def make_tables(rows: list[dict]) -> list[Table]:
         p.add(name, "PSNR", *psnr)
         p.add(name, "SSIM", *ssim)
     tables.append(p)
+    if fits:
+        for t in tables[:-1]:
+            t.note = fit_note(fits)
+        tables.insert(len(tables) - 1, fit_table(fits))
     return tables
 
 
 def write_outputs(out: Path, rows: list[dict]) -> None:
-    write_tables(out, make_tables(rows))
+    write_tables(out, make_tables(rows, read_fits(out)))
     methods = list(dict.fromkeys(r["method"] for r in rows))
     yaws = sorted({r["yaw"] for r in rows})
     plot_by_yaw(out / "psnr_by_yaw.png", rows, methods, yaws,

@@ -7,14 +7,16 @@ through the true geometry (bilinear sampling, a depth test against the photo's o
 buffer and a normal-to-view threshold), and two ground-truth textures are made: the dataset's
 own normal-view texture ``T`` and a texture fused from many camera views of the same lit face.
 Everything is returned at the model's resolution, in model space ([0, 1], sRGB as a camera
-records it), and cached per sample (``ProtocolInputs.save`` / ``load``).
+records it), and cached per sample (``ProtocolInputs.save`` / ``load``). With
+``ProtocolConfig.fitted`` the same photos are unwrapped through the geometry that
+``relightify.reconstruct`` fits to each of them instead (``evaluation.fitted``).
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +32,7 @@ __all__ = [
     "area_downsample",
     "build_inputs",
     "choose_samples",
+    "model_resolution",
     "pick_samples",
 ]
 
@@ -66,9 +69,18 @@ class ProtocolConfig:
     depth_tolerance: float = 0.004
     """Metres: a texel farther than the photo's depth there by more than this is occluded."""
     yaws: tuple[int, ...] = YAWS
+    fitted: bool = False
+    """Unwrap each photo through the geometry fitted to it (dlib landmarks, the morphable-model
+    fit; ``evaluation.fitted``) instead of the true geometry; a photo without a detected face
+    has no input at that yaw."""
 
     def key(self) -> str:
-        return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:12]
+        """A hash of the settings; ``fitted`` enters only when set, so that the true-geometry
+        inputs cached before it existed keep their key."""
+        settings = asdict(self)
+        if not self.fitted:
+            del settings["fitted"]
+        return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:12]
 
 
 @dataclass
@@ -79,7 +91,11 @@ class ProtocolInputs:
     (res, res) bool}; truth: the sample's full quadruple (res, res, 10) (``T`` the dataset's
     normal-view texture); fused_texture: (res, res, 3) the multi-view truth; face_mask: (res,
     res) bool, the scored region; geometry_normals: (res, res, 3) world-space unit normals of
-    the true mesh (for the delighting baseline); photos: {yaw: (S, S, 3) sRGB} for figures."""
+    the true mesh (for the delighting baseline); photos: {yaw: (S, S, 3) sRGB} for figures
+    (every photographed yaw, also those without an input). With a fitted geometry: fits, {yaw:
+    the fit's JSON record (``evaluation.fitted.FittedView.info``)} for every photographed yaw,
+    ``fitted`` false where no input was made; view_normals, {yaw: (res, res, 3) unit normals of
+    the mesh that yaw was unwrapped through}; read both through ``normals(yaw)``."""
 
     sample_id: str
     subject: str
@@ -93,6 +109,12 @@ class ProtocolInputs:
     photos: dict[int, np.ndarray]
     has_reflectance: bool = True
     """False where the reflectance truth is unknown (a UVDB folder): not scored."""
+    fits: dict[int, dict] = field(default_factory=dict)
+    view_normals: dict[int, np.ndarray] = field(default_factory=dict)
+
+    def normals(self, yaw: int) -> np.ndarray:
+        """(res, res, 3) unit normals of the geometry the ``yaw`` view was unwrapped through."""
+        return self.view_normals.get(yaw, self.geometry_normals)
 
     def save(self, path: Path) -> None:
         from uvmaps.image_io import atomic_path
@@ -106,9 +128,14 @@ class ProtocolInputs:
         for yaw in self.partial:
             arrays[f"partial_{yaw}"] = self.partial[yaw]
             arrays[f"known_{yaw}"] = self.known[yaw]
-            arrays[f"photo_{yaw}"] = self.photos[yaw]
+        for yaw, photo in self.photos.items():
+            arrays[f"photo_{yaw}"] = photo
+        for yaw, normals in self.view_normals.items():
+            arrays[f"normals_{yaw}"] = normals
         meta = json.dumps({"sample_id": self.sample_id, "subject": self.subject,
-                           "envmap": self.envmap, "yaws": list(self.partial)})  # fmt: skip
+                           "envmap": self.envmap, "yaws": list(self.partial),
+                           "photo_yaws": list(self.photos), "fits": self.fits,
+                           "has_reflectance": self.has_reflectance})  # fmt: skip
         with atomic_path(path) as tmp, open(tmp, "wb") as f:
             np.savez_compressed(f, meta=np.frombuffer(meta.encode(), np.uint8), **arrays)
 
@@ -117,11 +144,15 @@ class ProtocolInputs:
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(bytes(z["meta"]).decode())
             yaws = [int(y) for y in meta["yaws"]]
+            photo_yaws = [int(y) for y in meta.get("photo_yaws", yaws)]
+            fits = {int(y): info for y, info in meta.get("fits", {}).items()}
+            normals = {y: z[f"normals_{y}"] for y in yaws if f"normals_{y}" in z}
             return cls(
                 meta["sample_id"], meta["subject"], meta["envmap"],
                 {y: z[f"partial_{y}"] for y in yaws}, {y: z[f"known_{y}"] for y in yaws},
                 z["truth"], z["fused_texture"], z["face_mask"], z["geometry_normals"],
-                {y: z[f"photo_{y}"] for y in yaws},
+                {y: z[f"photo_{y}"] for y in photo_yaws}, meta.get("has_reflectance", True),
+                fits, normals,
             )  # fmt: skip
 
 
@@ -132,6 +163,16 @@ def area_downsample(image: np.ndarray, res: int) -> np.ndarray:
         raise ProtocolError(f"cannot box-downsample {h}x{w} to {res}: not a multiple")
     f = h // res
     return image.reshape(res, f, res, f, *image.shape[2:]).mean((1, 3))
+
+
+def model_resolution(texels: np.ndarray, observed: np.ndarray, res: int
+                     ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """An unwrap's (R, R, 3) encoded texels and (R, R) observed mask -> the model's partial
+    texture (res, res, 3) float32 (0 where unobserved) and known mask (res, res) bool: box
+    means, a texel known only when all of its sub-texels are (no texel mixes seen and unseen)."""
+    known = area_downsample(observed.astype(np.float32), res) >= 1.0 - 1e-6
+    partial = area_downsample(texels * observed[..., None], res) * known[..., None]
+    return partial.astype(np.float32), known
 
 
 def _camera(yaw: float, pitch: float, target: np.ndarray, cfg: ProtocolConfig, size: int):
@@ -278,10 +319,7 @@ def build_inputs(dataset: Path, manifest: dict, record: dict, cfg: ProtocolConfi
             exposure=exposure, seed=seed * 31 + yaw + 90,
         )  # fmt: skip
         radiance, observed = unwrap(render, cam, raster, cfg.min_cos, cfg.depth_tolerance)
-        encoded = camera_encode(radiance) * observed[..., None]
-        partial[yaw] = area_downsample(encoded, cfg.res).astype(np.float32)
-        known[yaw] = area_downsample(observed.astype(np.float32), cfg.res) >= 1.0 - 1e-6
-        partial[yaw] *= known[yaw][..., None]
+        partial[yaw], known[yaw] = model_resolution(camera_encode(radiance), observed, cfg.res)
         photos[yaw] = camera_encode(render.image).astype(np.float32)
     normals = area_downsample(raster.normal, cfg.res)
     normals /= np.maximum(np.linalg.norm(normals, axis=-1, keepdims=True), 1e-12)

@@ -23,8 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from evaluation import methods as M
-from evaluation.runner import EvalConfig, command_main, metrics_rows
-from evaluation.tables import Table, mean_of, plot_by_yaw, write_tables
+from evaluation.runner import EvalConfig, command_main, metrics_rows, read_fits
+from evaluation.tables import Table, fit_note, fit_table, mean_of, plot_by_yaw, write_tables
 from uvmaps.conventions import MAP_CHANNELS
 
 __all__ = ["ReflectanceConfig", "main", "make_tables"]
@@ -58,7 +58,7 @@ def _delighting(inputs, yaw, context) -> np.ndarray:
     maps = context.mean_maps.copy()
     a, b = MAP_CHANNELS["diffuse_albedo"]
     mean_albedo = context.mean_maps[..., a:b]
-    maps[..., a:b] = M.delight(inputs.partial[yaw], inputs.known[yaw], inputs.geometry_normals,
+    maps[..., a:b] = M.delight(inputs.partial[yaw], inputs.known[yaw], inputs.normals(yaw),
                                inputs.face_mask, mean_albedo, context.layout_mask)  # fmt: skip
     a, b = MAP_CHANNELS["normals"]
     maps[..., a:b] = M.flat_normals(maps.shape[:2])
@@ -68,7 +68,9 @@ def _delighting(inputs, yaw, context) -> np.ndarray:
 BASELINES = {"train mean maps": _mean_maps, "delighting + flat normal": _delighting}
 
 
-def make_tables(rows: list[dict], yaw: int) -> list[Table]:
+def make_tables(rows: list[dict], yaw: int, fits: list[dict] | None = None) -> list[Table]:
+    """The tables of ``table.md`` for the ``yaw`` view; ``fits`` (``fits.csv``, a fitted
+    geometry): a note on the reflectance table and the fit table."""
     rows = [r for r in rows if r["yaw"] == yaw]
     methods = list(dict.fromkeys(r["method"] for r in rows))
     samples = len({r["sample"] for r in rows})
@@ -88,6 +90,9 @@ def make_tables(rows: list[dict], yaw: int) -> list[Table]:
     timing.note = ("Model calls: denoiser calls of one completion (a batch of all yaws of a "
                    "sample is completed in as many calls). Seconds: the sampling loop of that "
                    "batch over its size, CPU threads as configured.")  # fmt: skip
+    if fits:
+        t.note = fit_note([f for f in fits if f["yaw"] == yaw])
+        return [t, timing, fit_table(fits), p]
     return [t, timing, p]
 
 
@@ -97,7 +102,7 @@ def run(cfg: ReflectanceConfig) -> Path:
     if cfg.yaw not in yaws:
         raise ValueError(f"--yaw {cfg.yaw} is not a protocol view; choose one of {list(yaws)}")
     rows = metrics_rows(cfg, out, BASELINES)
-    write_tables(out, make_tables(rows, cfg.yaw))
+    write_tables(out, make_tables(rows, cfg.yaw, read_fits(out)))
     methods = list(dict.fromkeys(r["method"] for r in rows))
     panels = [("psnr_diffuse_albedo", "diffuse albedo"),
               ("psnr_specular_albedo", "specular albedo"), ("psnr_normals", "normals")]  # fmt: skip

@@ -3,7 +3,10 @@ completions of every method, and one row of metrics per sample x method x yaw.
 
 Cache (``--cache``, default ``results/cache``): ``<protocol key>/inputs/<sample>.npz`` (the
 photographed and unwrapped inputs, ``evaluation.protocol``) and ``<protocol key>/<method
-key>/<sample>.npz`` (one method's completions of every yaw of one sample). Keys hash what
+key>/<sample>.npz`` (one method's completions of every yaw of one sample). With ``--fitted``
+the inputs are the true-geometry inputs' photos (read from, or first written to, their own
+cache) unwrapped through the fitted geometry (``evaluation.fitted``); each run then writes
+``OUT/fits.csv``, one line per sample and photographed yaw (fitted or not, and why). Keys hash what
 determines the bytes, so a changed setting never reads a stale file; each file is written
 atomically, so a killed run resumes per sample and method.
 """
@@ -41,6 +44,7 @@ __all__ = [
     "command_main",
     "evaluate",
     "metrics_rows",
+    "read_fits",
     "read_metrics",
     "score",
     "write_metrics",
@@ -85,6 +89,11 @@ class EvalConfig:
     """torch CPU threads."""
     quick: bool = False
     """2 samples, 3 yaws, small photos, few sampler steps: a smoke run (figures mean nothing)."""
+    fitted: bool = False
+    """Unwrap each photo through the geometry fitted to it by ``relightify.reconstruct``'s own
+    steps (dlib landmarks, the morphable-model fit) instead of the true geometry: the whole
+    single-photo pipeline. A yaw whose photo has no detected face has no input for that sample
+    (``OUT/fits.csv`` and the tables count the fitted photos per yaw)."""
     uvdb: Path | None = None
     """A UVDB-style folder of partial textures and ground truths (``evaluation/uvdb.py``)
     instead of the synthetic protocol; ``--data`` still gives the train split's mean maps."""
@@ -96,8 +105,9 @@ class EvalConfig:
 
     def protocol(self) -> ProtocolConfig:
         if self.quick:
-            return ProtocolConfig(photo_size=96, photo_spp=4, fusion_spp=4, yaws=(0, 60, -60))
-        return ProtocolConfig(yaws=tuple(self.yaws))
+            return ProtocolConfig(photo_size=96, photo_spp=4, fusion_spp=4, yaws=(0, 60, -60),
+                                  fitted=self.fitted)  # fmt: skip
+        return ProtocolConfig(yaws=tuple(self.yaws), fitted=self.fitted)
 
     def num_samples(self) -> int:
         return 2 if self.quick else self.samples
@@ -190,10 +200,14 @@ class Evaluation:
         # changes whenever a finished dataset is re-merged at another commit).
         dataset = _key([self.manifest.get("config"), self.manifest.get("samples")])
         root = cfg.cache / f"protocol-{self.protocol.key()}-{dataset}"
+        true_geometry = ProtocolConfig(**{**asdict(self.protocol), "fitted": False})
+        self.true_input_dir = cfg.cache / f"protocol-{true_geometry.key()}-{dataset}" / "inputs"
+        self.detector = None
         if cfg.uvdb is not None:
             from evaluation.uvdb import load_uvdb
 
-            self.uvdb = load_uvdb(cfg.uvdb, res, layout, cfg.uvdb_paper_split)
+            self.uvdb = load_uvdb(cfg.uvdb, res, layout, cfg.uvdb_paper_split, cfg.cache,
+                                  self.protocol)  # fmt: skip
             self.records = [{"id": inputs.sample_id} for inputs in self.uvdb]
             root = cfg.cache / f"uvdb-{_key([str(cfg.uvdb.resolve()), res])}"
         self.input_dir = root / "inputs"
@@ -218,9 +232,21 @@ class Evaluation:
         path = self.input_dir / f"{record['id']}.npz"
         if path.is_file():
             return ProtocolInputs.load(path)
-        inputs = build_inputs(self.cfg.data, self.manifest, record, self.protocol,
-                              seed=self.cfg.seed + index)  # fmt: skip
-        inputs.save(path)
+        true_path = self.true_input_dir / f"{record['id']}.npz"
+        if self.protocol.fitted and true_path.is_file():
+            inputs = ProtocolInputs.load(true_path)
+        else:
+            true_geometry = ProtocolConfig(**{**asdict(self.protocol), "fitted": False})
+            inputs = build_inputs(self.cfg.data, self.manifest, record, true_geometry,
+                                  seed=self.cfg.seed + index)  # fmt: skip
+            inputs.save(true_path)
+        if self.protocol.fitted:
+            from datagen.face_detect import DlibDetector
+            from evaluation.fitted import fitted_inputs
+
+            self.detector = self.detector or DlibDetector()
+            inputs = fitted_inputs(inputs, self.protocol, self.detector)
+            inputs.save(path)
         return inputs
 
     def completions(self, method: str, inputs: ProtocolInputs, index: int) -> dict:
@@ -274,11 +300,13 @@ def score(inputs: ProtocolInputs, yaw: int, method: str, maps: np.ndarray, calls
     )  # fmt: skip
 
 
-def evaluate(cfg: EvalConfig, extra_methods=None, examples: list | None = None) -> list[Row]:
+def evaluate(cfg: EvalConfig, extra_methods=None, examples: list | None = None,
+             fits: list | None = None) -> list[Row]:  # fmt: skip
     """Every chosen sample x method x yaw, scored; ``extra_methods`` maps a name to a function
     (inputs, yaw, context) -> maps (res, res, 10) for baselines scored beside the methods.
     ``examples``: if given, gets (inputs, {method: maps (yaws, res, res, 10)}) of the first
-    sample, for a figure."""
+    sample, for a figure. ``fits``: if given, gets one dict per sample and photographed yaw of
+    a fitted geometry (``fit_rows``)."""
     from tqdm import tqdm
 
     ev = Evaluation(cfg)
@@ -290,7 +318,12 @@ def evaluate(cfg: EvalConfig, extra_methods=None, examples: list | None = None) 
     for index, record in enumerate(ev.records):
         bar.set_postfix_str(f"{record['id']}: inputs")
         inputs = ev.inputs(record, index)
+        if fits is not None:
+            fits += fit_rows(inputs)
         bar.update(1)
+        if not inputs.partial:  # a fitted sample none of whose photos had a detected face
+            bar.update(len(methods))
+            continue
         shown: dict[str, np.ndarray] = {}
         for method in methods:
             bar.set_postfix_str(f"{record['id']}: {method}")
@@ -305,13 +338,50 @@ def evaluate(cfg: EvalConfig, extra_methods=None, examples: list | None = None) 
             pairs = zip(inputs.partial, maps, strict=True)
             rows += [score(inputs, yaw, name, m, 0.0, 0.0) for yaw, m in pairs]
             shown[name] = np.stack(maps)
-        if examples is not None and index == 0:
+        if examples is not None and not examples:
             examples.append((inputs, shown))
     bar.close()
+    if not rows:
+        raise ProtocolError("no sample has an input: no photo had a detected face (--fitted; "
+                            "each photo's record is in the inputs' cache)")  # fmt: skip
     return rows
 
 
 # ----------------------------------------------------------------------------- metrics.csv
+
+FIT_COLUMNS = ("sample", "yaw", "fitted", "reason", "detector_score", "landmark_error_px",
+               "landmark_error_iod", "yaw_deg", "pitch_deg", "roll_deg", "known_iou_vs_true",
+               "psnr_shared_vs_true")  # fmt: skip
+"""Columns of ``fits.csv``: ``fitted`` 1 or 0; the fit's landmark error against the detected
+landmarks; the fitted pose; the fitted view against the true-geometry view of the same photo
+(IoU of the known masks, PSNR on the texels both observe; empty for a UVDB photo)."""
+
+
+def fit_rows(inputs: ProtocolInputs) -> list[dict]:
+    """One ``fits.csv`` line per photographed yaw of a fitted sample (none for the true
+    geometry), in ``FIT_COLUMNS``."""
+    rows = []
+    for yaw, info in inputs.fits.items():
+        row = {c: info.get(c, float("nan")) for c in FIT_COLUMNS}
+        row.update(sample=inputs.sample_id, yaw=yaw, fitted=int(bool(info["fitted"])),
+                   reason=info.get("reason", ""))  # fmt: skip
+        rows.append(row)
+    return rows
+
+
+def read_fits(out: Path) -> list[dict]:
+    """``out/fits.csv`` with numbers parsed; [] when the run used the true geometry."""
+    path = out / "fits.csv"
+    if not path.is_file():
+        return []
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    for r in rows:
+        for k in FIT_COLUMNS:
+            if k not in ("sample", "reason"):
+                r[k] = float(r[k]) if r[k] != "" else float("nan")
+        r["yaw"], r["fitted"] = int(r["yaw"]), int(r["fitted"])
+    return rows
 
 
 def write_metrics(rows: list, path: Path, row_type: type = Row) -> None:
@@ -369,16 +439,25 @@ def draw_examples(path: Path, inputs: ProtocolInputs, shown: dict[str, np.ndarra
 
 
 def metrics_rows(cfg: EvalConfig, out: Path, extra_methods=None) -> list[dict]:
-    """The rows of ``out/metrics.csv``: computed first (and written with ``config.json`` and
-    ``examples.png``, a figure of the first sample) unless ``--from-metrics``."""
+    """The rows of ``out/metrics.csv``: computed first (and written with ``config.json``,
+    ``examples.png``, a figure of the first sample, and with a fitted geometry ``fits.csv``)
+    unless ``--from-metrics``."""
     problem = output_folder_problem(out)
     if problem:
         raise ValueError(problem)
     if not cfg.from_metrics:
         examples: list = []
-        rows = evaluate(cfg, extra_methods, examples)
+        fits: list[dict] = []
+        rows = evaluate(cfg, extra_methods, examples, fits)
         out.mkdir(parents=True, exist_ok=True)
         write_metrics(rows, out / "metrics.csv")
+        if fits:
+            with atomic_path(out / "fits.csv") as tmp, open(tmp, "w", newline="") as f:
+                writer = csv.DictWriter(f, FIT_COLUMNS)
+                writer.writeheader()
+                writer.writerows({k: _cell(v) for k, v in r.items()} for r in fits)
+        else:  # a true-geometry run into a folder of a fitted one: no stale fits.csv
+            (out / "fits.csv").unlink(missing_ok=True)
         draw_examples(out / "examples.png", *examples[0])
         record = {k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()}
         record.update(invocation())

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from uvmaps.image_io import atomic_path
 
-__all__ = ["Table", "mean_of", "plot_by_yaw", "write_tables"]
+__all__ = ["Table", "fit_note", "fit_table", "mean_of", "plot_by_yaw", "write_tables"]
 
 
 def mean_of(rows: Sequence[dict], value: str, **where) -> float:
@@ -23,6 +23,51 @@ def mean_of(rows: Sequence[dict], value: str, **where) -> float:
             if not math.isnan(v):
                 picked.append(v)
     return sum(picked) / len(picked) if picked else float("nan")
+
+
+def _abs_yaws(fits: Sequence[dict]) -> list[int]:
+    return sorted({abs(r["yaw"]) for r in fits})
+
+
+def _fitted_count(fits: Sequence[dict], a: int) -> str:
+    at = [r for r in fits if abs(r["yaw"]) == a]
+    return f"{sum(r['fitted'] for r in at)} of {len(at)}"
+
+
+def fit_note(fits: Sequence[dict]) -> str:
+    """One line for a table fitted by ``relightify.reconstruct``: photos fitted per yaw."""
+    counts = ", ".join(f"{'±' if a else ''}{a}°: {_fitted_count(fits, a)}" for a in _abs_yaws(fits))
+    return (
+        f"Fitted geometry (--fitted): each yaw averages only its fitted photos ({counts} "
+        "photos fitted); a photo without a detected face has no row."
+    )
+
+
+def fit_table(fits: Sequence[dict]) -> Table:
+    """Per |yaw| (fits.csv rows, ``evaluation.runner.fit_rows``): photos fitted of photos
+    taken, and means over the fitted ones of the landmark error, the pose and the agreement
+    with the true-geometry unwrap of the same photos."""
+    yaws = _abs_yaws(fits)
+    t = Table("Fitted geometry: photos fitted and fit quality by yaw (fitted photos only)",
+              ["", *[f"±{a}°" if a else "0°" for a in yaws]])  # fmt: skip
+    t.add("photos fitted (face detected)", *[_fitted_count(fits, a) for a in yaws])
+
+    def fitted(a: int) -> list[dict]:
+        return [r for r in fits if abs(r["yaw"]) == a and r["fitted"]]
+
+    t.add("landmark error (px, fit vs detected)",
+          *[mean_of(fitted(a), "landmark_error_px") for a in yaws])  # fmt: skip
+    t.add("landmark error (outer-eye distances)",
+          *[mean_of(fitted(a), "landmark_error_iod") for a in yaws])  # fmt: skip
+    for r in fits:
+        r.setdefault("yaw_error_deg", abs(r["yaw_deg"] - r["yaw"]) if r["fitted"] else math.nan)
+    t.add("fitted yaw error (degrees, against the camera)",
+          *[mean_of(fitted(a), "yaw_error_deg") for a in yaws])  # fmt: skip
+    t.add("IoU of known masks, fitted vs true geometry",
+          *[mean_of(fitted(a), "known_iou_vs_true") for a in yaws])  # fmt: skip
+    t.add("PSNR of shared texels, fitted vs true geometry",
+          *[mean_of(fitted(a), "psnr_shared_vs_true") for a in yaws])  # fmt: skip
+    return t
 
 
 class Table:
