@@ -209,7 +209,12 @@ class Evaluation:
             self.uvdb = load_uvdb(cfg.uvdb, res, layout, cfg.uvdb_paper_split, cfg.cache,
                                   self.protocol)  # fmt: skip
             self.records = [{"id": inputs.sample_id} for inputs in self.uvdb]
-            root = cfg.cache / f"uvdb-{_key([str(cfg.uvdb.resolve()), res])}"
+            # Keyed by the views too: a changed or refitted photo must not reuse completions.
+            views = hashlib.sha256()
+            for inputs in self.uvdb:
+                for yaw in inputs.partial:
+                    views.update(inputs.partial[yaw].tobytes() + inputs.known[yaw].tobytes())
+            root = cfg.cache / f"uvdb-{_key([str(cfg.uvdb.resolve()), res, views.hexdigest()])}"
         self.input_dir = root / "inputs"
         ckpt = _file_digest(checkpoint) if self.model is not None else None
         self.method_dirs = {m: root / f"{m}-{_key(self._method_key(m, ckpt))}" for m in cfg.methods}
