@@ -4,7 +4,11 @@
 
 Reads ``results/issue12/{before,after}/multipie_table/metrics.csv`` and
 ``.../reflectance_psnr/metrics.csv`` (same 4 test samples, same seeds: see their config.json)
-and the prior checks ``results/prior_checks/{before_retraining,retrained}_on_compact``.
+and the prior checks ``results/prior_checks/{before_retraining,retrained}_on_compact``; the
+third column ("after, seamless paste") is the same checkpoint with the seamless paste, on the
+same 4 samples taken from ``results/ablation/metrics.csv`` (its "one draw, seamless paste",
+draw 0 of that run's 4 per input, and the classical methods and train mean maps of that run)
+and ``results/prior_checks/retrained_seamless``.
 """
 
 from __future__ import annotations
@@ -51,16 +55,32 @@ def prior_checks(folder: Path) -> dict[str, float]:
     return out
 
 
+SEAMLESS = "one draw, seamless paste"
+TAGS = ("before", "after", "seamless")
+
+
+def _ablation_rows(samples: set[str]) -> list[dict]:
+    """The ablation's rows of ``samples``, its seamless variant renamed ``mcg_ddim``."""
+    picked = [dict(r) for r in rows(RESULTS / "ablation" / "metrics.csv") if r["sample"] in samples]
+    for r in picked:
+        if r["method"] == SEAMLESS:
+            r["method"] = "mcg_ddim"
+    return picked
+
+
 def main() -> None:
-    lines = ["| measure (4 test samples, PSNR dB) | goal | before | after |", "|---|---|---|---|"]
+    head = "| measure (4 test samples, PSNR dB) | goal | before | after | after, seamless paste |"
+    lines = [head, "|---|---|---|---|---|"]
     runs = {}
     for tag in ("before", "after"):
         mp = rows(HERE / tag / "multipie_table" / "metrics.csv")
         rp = rows(HERE / tag / "reflectance_psnr" / "metrics.csv")
         runs[tag] = (mp, rp)
+    ablation = _ablation_rows({r["sample"] for r in runs["after"][0]})
+    runs["seamless"] = (ablation, ablation)
     for yaw in (0, 30, 60, 90):
         cells = []
-        for tag in ("before", "after"):
+        for tag in TAGS:
             mp, _ = runs[tag]
             ours = by_yaw(mp, "mcg_ddim", "psnr_hidden", yaw)
             best = max(CLASSICAL, key=lambda m: by_yaw(mp, m, "psnr_hidden", yaw))
@@ -73,21 +93,21 @@ def main() -> None:
                             ("psnr_specular_albedo", "specular albedo", 1.0),
                             ("psnr_normals", "normals", 1.0)):  # fmt: skip
         cells = []
-        for tag in ("before", "after"):
+        for tag in TAGS:
             _, rp = runs[tag]
             ours = by_yaw(rp, "mcg_ddim", key, 0)
             base = by_yaw(rp, "train mean maps", key, 0)
             cells.append(f"{ours:.2f} ({ours - base:+.2f} vs train mean)")
         lines.append(f"| {name}, yaw 0 | >= +{goal:g} vs train mean | " + " | ".join(cells) + " |")
-    names = {"before": "before_retraining", "after": "retrained"}
-    checks = {tag: prior_checks(RESULTS / "prior_checks" / f"{name}_on_compact")
-              for tag, name in names.items()}  # fmt: skip
+    names = {"before": "before_retraining_on_compact", "after": "retrained_on_compact",
+             "seamless": "retrained_seamless"}  # fmt: skip
+    checks = {tag: prior_checks(RESULTS / "prior_checks" / name) for tag, name in names.items()}
     for key, name, goal in (("spread_T", "prior spread of face-mean T / data's", "0.8-1.2"),
                             ("spread_Ad", "prior spread of face-mean Ad / data's", "0.8-1.2"),
                             ("seam", "seam step / truth's (one-sided mask)", "<= 1.5"),
                             ("hidden_psnr_one_sided", "hidden T, one-sided", "-")):  # fmt: skip
         cells = [f"{c[key]:.2f}" if key in c else "not measured"
-                 for c in (checks["before"], checks["after"])]  # fmt: skip
+                 for c in (checks[tag] for tag in TAGS)]  # fmt: skip
         lines.append(f"| {name} | {goal} | " + " | ".join(cells) + " |")
     print("\n".join(lines))
 
