@@ -25,8 +25,7 @@ view and its margin over the train mean maps), ``psnr_by_yaw.png`` and ``config.
 
 from __future__ import annotations
 
-import json
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -35,14 +34,13 @@ from evaluation import methods as M
 from evaluation.runner import (
     EvalConfig,
     Evaluation,
-    _jsonable,
     command_main,
     read_metrics,
     score,
     write_metrics,
 )
 from evaluation.tables import Table, mean_of, plot_by_yaw, write_tables
-from uvmaps.cli import invocation
+from uvmaps.cli import write_config
 from uvmaps.conventions import MAP_CHANNELS
 from uvmaps.image_io import atomic_path, output_folder_problem
 
@@ -198,10 +196,7 @@ def run(cfg: AblationConfig) -> Path:
         rows = evaluate_variants(cfg)
         out.mkdir(parents=True, exist_ok=True)
         write_metrics(rows, out / "metrics.csv")
-        record = {k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()}
-        record.update(invocation())
-        with atomic_path(out / "config.json") as tmp:
-            tmp.write_text(json.dumps(record, indent=1, default=_jsonable))
+        write_config(out / "config.json", cfg)
     rows = read_metrics(out / "metrics.csv")
     write_tables(out, make_tables(rows, cfg.methods[0], cfg.draws))
     methods = list(dict.fromkeys(r["method"] for r in rows if r["method"] != TRAIN_MEAN))

@@ -53,22 +53,6 @@ class FittedView:
         return bool(self.info["fitted"])
 
 
-def _largest_face(faces: list):
-    """The face ``relightify.reconstruct`` takes from a photo (a thin wrapper of the
-    pipeline's own choice, so that both pick the same face)."""
-    from relightify.reconstruct.pipeline import _select_faces
-
-    return _select_faces(faces, False)[0][1]
-
-
-def _full_size_face(face, scale: float):
-    """A face detected on the fitting copy, in the full photo's pixels (a thin wrapper of the
-    pipeline's own rescaling)."""
-    from relightify.reconstruct.pipeline import _scaled_face
-
-    return _scaled_face(face, scale)
-
-
 def fitted_view(
     photo: np.ndarray, res: int, unwrap_res: int, min_cos: float = 0.4,
     depth_tolerance: float = 0.004, detector=None, max_fit_side: int = MAX_FIT_SIDE,
@@ -82,7 +66,7 @@ def fitted_view(
     from datagen.uv_raster import rasterize_uv
     from relightify.reconstruct.fit import FitError, fit_landmarks
     from relightify.reconstruct.photo import fitting_image
-    from relightify.reconstruct.pipeline import face_submesh
+    from relightify.reconstruct.pipeline import face_submesh, scaled_face, select_faces
     from relightify.reconstruct.unwrap import unwrap
     from relightify.reconstruct.views import geometry_buffers
 
@@ -102,7 +86,7 @@ def fitted_view(
     if not faces:
         empty.info["reason"] = "no face found"
         return empty
-    face = _full_size_face(_largest_face(faces), scale)
+    face = scaled_face(select_faces(faces, False)[0][1], scale)
     model = FaceModel.default()
     h, w = image.shape[:2]
     try:

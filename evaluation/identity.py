@@ -23,13 +23,13 @@ import csv
 import json
 import math
 import sys
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from datagen.face_detect import SAME_PERSON_DISTANCE, LandmarkError
-from uvmaps.cli import invocation
+from uvmaps.cli import write_config
 from uvmaps.image_io import atomic_path, output_folder_problem
 
 __all__ = [
@@ -39,6 +39,8 @@ __all__ = [
     "find_reconstructions",
     "identity_rows",
     "main",
+    "photo_of",
+    "read_rgb",
     "run",
     "summary_table",
     "write_csv",
@@ -111,7 +113,7 @@ def find_reconstructions(folder: Path) -> list[Path]:
     return found
 
 
-def _photo_of(folder: Path) -> Path:
+def photo_of(folder: Path) -> Path:
     record_path = folder / "fit.json"
     try:
         record = json.loads(record_path.read_text())
@@ -124,7 +126,7 @@ def _photo_of(folder: Path) -> Path:
     raise IdentityError(f"{record_path}: its photo {photo} does not exist")
 
 
-def _read_rgb(path: Path) -> np.ndarray:
+def read_rgb(path: Path) -> np.ndarray:
     from relightify.reconstruct.photo import PhotoError, read_photo
 
     try:
@@ -136,8 +138,8 @@ def _read_rgb(path: Path) -> np.ndarray:
 def identity_rows(folder: Path, embedder) -> list[IdentityRow]:
     """The three rows (one per :data:`VIEWS`) of one reconstruction folder. ``embedder``:
     anything with ``embed(image (H, W, 3) uint8) -> (128,) array | None``."""
-    photo_path = _photo_of(folder)
-    reference = embedder.embed(_read_rgb(photo_path))
+    photo_path = photo_of(folder)
+    reference = embedder.embed(read_rgb(photo_path))
     if reference is None:
         raise IdentityError(f"{photo_path}: dlib finds no face in the photo itself")
     rows = []
@@ -145,7 +147,7 @@ def identity_rows(folder: Path, embedder) -> list[IdentityRow]:
         render = folder / name
         if not render.is_file():
             raise IdentityError(f"{render}: missing (not a relightify.reconstruct folder?)")
-        descriptor = embedder.embed(_read_rgb(render))
+        descriptor = embedder.embed(read_rgb(render))
         distance = math.nan
         if descriptor is not None:
             distance = float(np.linalg.norm(descriptor - reference))
@@ -262,9 +264,7 @@ def run(cfg: IdentityConfig) -> Path:
     with atomic_path(out / "table.md") as tmp:
         tmp.write_text("# Identity: photo vs renders of its reconstruction (dlib, L2)\n\n"
                        + summary_table(rows))  # fmt: skip
-    with atomic_path(out / "config.json") as tmp:
-        record = {**asdict(cfg), "folders": [str(f) for f in folders], **invocation()}
-        tmp.write_text(json.dumps(record, indent=1, default=str) + "\n")
+    write_config(out / "config.json", cfg, folders=folders)
     return out
 
 

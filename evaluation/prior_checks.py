@@ -32,7 +32,6 @@ prior's samples beside the data's, and a few completions with the mask edge).
 from __future__ import annotations
 
 import csv
-import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -41,7 +40,7 @@ import numpy as np
 
 from evaluation.metrics import psnr_region
 from evaluation.tables import Table, write_tables
-from uvmaps.cli import invocation
+from uvmaps.cli import write_config
 from uvmaps.conventions import MAP_CHANNELS
 from uvmaps.image_io import atomic_path, output_folder_problem
 
@@ -449,12 +448,8 @@ def run(cfg: PriorChecksConfig) -> Path:
         for r in rows:
             writer.writerow([r.sample, *(f"{v:.6g}" for v in asdict(r).values() if
                                          isinstance(v, float))])  # fmt: skip
-    record = {k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()}
-    record["manifest_sha256"] = manifest_sha256(cfg.data)
-    record["seam_algorithm"] = DEFAULT_ALGORITHM
-    record.update(invocation())
-    with atomic_path(cfg.out / "config.json") as tmp:
-        tmp.write_text(json.dumps(record, indent=1, default=list))
+    write_config(cfg.out / "config.json", cfg, manifest_sha256=manifest_sha256(cfg.data),
+                 seam_algorithm=DEFAULT_ALGORITHM)  # fmt: skip
     if cfg.figure:
         _figure(cfg.out / "prior_checks.png", s, examples)
     return cfg.out

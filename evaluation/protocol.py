@@ -34,6 +34,8 @@ __all__ = [
     "choose_samples",
     "model_resolution",
     "pick_samples",
+    "protocol_camera",
+    "subject_mesh",
 ]
 
 YAWS = (0, 30, -30, 60, -60, 90, -90)
@@ -175,7 +177,7 @@ def model_resolution(texels: np.ndarray, observed: np.ndarray, res: int
     return partial.astype(np.float32), known
 
 
-def _camera(yaw: float, pitch: float, target: np.ndarray, cfg: ProtocolConfig, size: int):
+def protocol_camera(yaw: float, pitch: float, target: np.ndarray, cfg: ProtocolConfig, size: int):
     from datagen.camera import Camera
 
     a, b = np.radians(yaw), np.radians(pitch)
@@ -242,7 +244,7 @@ def pick_samples(manifest: dict, split: str, ids: tuple[str, ...] | list[str]) -
     return chosen
 
 
-def _subject_mesh(manifest: dict, subject: str):
+def subject_mesh(manifest: dict, subject: str):
     from datagen.face_model import FaceModel
 
     record = next((s for s in manifest["subjects"] if s["name"] == subject), None)
@@ -284,7 +286,7 @@ def build_inputs(dataset: Path, manifest: dict, record: dict, cfg: ProtocolConfi
             f"the dataset's maps ({ds_res} px) and --unwrap-res {cfg.unwrap_res} must be "
             f"multiples of the model's {cfg.res} px"
         )
-    mesh = _subject_mesh(manifest, record["subject"])
+    mesh = subject_mesh(manifest, record["subject"])
     maps = SkinMaps(stored["diffuse_albedo"], stored["specular_albedo"], stored["normals"])
     env = _envmap(dataset, manifest, record["envmap"]) * np.float32(record["envmap_normalisation"])
     rot, exposure = float(record["rotation_deg"]), float(record["exposure"])
@@ -300,7 +302,7 @@ def build_inputs(dataset: Path, manifest: dict, record: dict, cfg: ProtocolConfi
     den = np.zeros((ds_res, ds_res, 1))
     ds_raster = rasterize_uv(mesh, ds_res)
     for k, (yaw, pitch) in enumerate(FUSION_VIEWS):
-        cam = _camera(yaw, pitch, target, cfg, 8)
+        cam = protocol_camera(yaw, pitch, target, cfg, 8)
         settings = BakeSettings(spp=cfg.fusion_spp, max_depth=depth, view="camera",
                                 camera_position=tuple(cam.centre), seed=seed * 101 + k)  # fmt: skip
         radiance = baker.bake(settings)
@@ -313,7 +315,7 @@ def build_inputs(dataset: Path, manifest: dict, record: dict, cfg: ProtocolConfi
     fused_texture = area_downsample(camera_encode(fused), cfg.res).astype(np.float32)
     partial, known, photos = {}, {}, {}
     for yaw in cfg.yaws:
-        cam = _camera(yaw, 0.0, target, cfg, cfg.photo_size)
+        cam = protocol_camera(yaw, 0.0, target, cfg, cfg.photo_size)
         render = render_camera(
             mesh, maps, env, cam, spp=cfg.photo_spp, max_depth=depth, rotation_deg=rot,
             exposure=exposure, seed=seed * 31 + yaw + 90,

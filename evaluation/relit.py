@@ -35,13 +35,13 @@ import csv
 import hashlib
 import json
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from evaluation.tables import Table, mean_of
-from uvmaps.cli import invocation
+from uvmaps.cli import write_config
 from uvmaps.conventions import MAP_CHANNELS
 from uvmaps.image_io import atomic_path, output_folder_problem
 
@@ -262,7 +262,7 @@ def _synthetic(cfg: RelitConfig, out: Path) -> list[RelitRow]:
     from datagen.uv_raster import rasterize_uv
     from envmaps import envmap_family
     from evaluation import methods as M
-    from evaluation.protocol import ProtocolConfig, _camera, _subject_mesh
+    from evaluation.protocol import ProtocolConfig, protocol_camera, subject_mesh
     from evaluation.reflectance_psnr import BASELINES
     from evaluation.runner import Evaluation
     from uvmaps.figures import image_grid
@@ -286,7 +286,7 @@ def _synthetic(cfg: RelitConfig, out: Path) -> list[RelitRow]:
             shown[name] = ev.completions(name, inputs, index)["maps"][view_index]
         for name, baseline in BASELINES.items():
             shown[name] = baseline(inputs, cfg.yaw, ev.context)
-        mesh = _subject_mesh(ev.manifest, inputs.subject)
+        mesh = subject_mesh(ev.manifest, inputs.subject)
         raster = rasterize_uv(mesh, 128)
         target = raster.position[raster.face_mask].mean(0).astype(np.float64)
         own = _envmap_stem(inputs.envmap)
@@ -295,7 +295,7 @@ def _synthetic(cfg: RelitConfig, out: Path) -> list[RelitRow]:
         ]
         grid: dict[str, list] = {m: [] for m in shown}
         for view, yaw, envmap in views:
-            camera = _camera(yaw, 0.0, target, geometry, cfg.render_size)
+            camera = protocol_camera(yaw, 0.0, target, geometry, cfg.render_size)
             region = face_pixels(mesh, camera, layout)
             truth = renders.render(mesh, reflectance_maps(inputs.truth), camera, envmap, cfg.spp)
             for method, maps in shown.items():
@@ -409,7 +409,7 @@ def _resized(image: np.ndarray, width: int, height: int) -> np.ndarray:
 
 def _reconstructions(cfg: RelitConfig, out: Path) -> int:
     from datagen.mesh import load_mesh
-    from evaluation.identity import _photo_of, _read_rgb, find_reconstructions
+    from evaluation.identity import find_reconstructions, photo_of, read_rgb
     from relightify.reconstruct.outputs import draw_points
     from uvmaps.figures import image_grid
     from uvmaps.image_io import read_png
@@ -423,7 +423,7 @@ def _reconstructions(cfg: RelitConfig, out: Path) -> int:
     for folder in folders:
         record = json.loads((folder / "fit.json").read_text())
         camera, scale = _fitted_camera(record, cfg.render_size)
-        photo = _resized(_read_rgb(_photo_of(folder)).astype(np.float32) / 255.0,
+        photo = _resized(read_rgb(photo_of(folder)).astype(np.float32) / 255.0,
                          camera.width, camera.height)  # fmt: skip
         overlay = photo.copy()
         for key, colour in (("detected_landmarks", (0.1, 1.0, 0.1)),
@@ -478,11 +478,7 @@ def run(cfg: RelitConfig) -> Path:
         md = "".join(t.markdown() + "\n" for t in make_tables(saved))
     with atomic_path(out / "table.md") as tmp:
         tmp.write_text(md)
-    record = {k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()}
-    record["seconds"] = round(time.perf_counter() - start, 1)
-    record.update(invocation())
-    with atomic_path(out / "config.json") as tmp:
-        tmp.write_text(json.dumps(record, indent=1, default=list) + "\n")
+    write_config(out / "config.json", cfg, seconds=round(time.perf_counter() - start, 1))
     return out
 
 

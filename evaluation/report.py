@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from uvmaps.cli import jsonable
 from uvmaps.image_io import atomic_path, output_folder_problem
 
 __all__ = [
@@ -204,7 +205,7 @@ def _flags(config_type: type, config: dict[str, Any]) -> list[str]:
         else:
             default = dataclasses.MISSING
         value = config[f.name]
-        if _jsonable(default) == value:
+        if jsonable(default) == value:
             continue
         flag = "--" + f.name.replace("_", "-")
         if isinstance(value, bool):
@@ -214,13 +215,6 @@ def _flags(config_type: type, config: dict[str, Any]) -> list[str]:
         else:
             flags += [flag, "None" if value is None else str(value)]
     return flags
-
-
-def _jsonable(value: Any) -> Any:
-    """``value`` as config.json stores it (paths as strings, tuples as lists)."""
-    return json.loads(
-        json.dumps(value, default=lambda v: str(v) if isinstance(v, Path) else list(v))
-    )
 
 
 def _commit(folder: Path, config: dict[str, Any] | None) -> tuple[str | None, str]:

@@ -35,7 +35,7 @@ from evaluation.protocol import (
     pick_samples,
     read_manifest,
 )
-from uvmaps.cli import invocation
+from uvmaps.cli import write_config
 from uvmaps.conventions import MAP_CHANNELS, from_network
 from uvmaps.image_io import atomic_path, output_folder_problem
 
@@ -464,17 +464,8 @@ def metrics_rows(cfg: EvalConfig, out: Path, extra_methods=None) -> list[dict]:
         else:  # a true-geometry run into a folder of a fitted one: no stale fits.csv
             (out / "fits.csv").unlink(missing_ok=True)
         draw_examples(out / "examples.png", *examples[0])
-        record = {k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()}
-        record.update(invocation())
-        with atomic_path(out / "config.json") as tmp:
-            tmp.write_text(json.dumps(record, indent=1, default=_jsonable))
+        write_config(out / "config.json", cfg)
     return read_metrics(out / "metrics.csv")
-
-
-def _jsonable(value):
-    """json.dumps's fallback for config values: paths as strings, tuples and sets as lists."""
-    return str(value) if isinstance(value, Path) else [_jsonable(v) if isinstance(v, Path) else v
-                                                        for v in value]  # fmt: skip
 
 
 def command_main(name: str, config_type: type, run, doc: str, argv: list[str] | None) -> int:

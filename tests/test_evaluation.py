@@ -278,10 +278,11 @@ def test_config_with_paths_in_tuples_is_recorded_as_json() -> None:
     import json
     from dataclasses import asdict
 
-    from evaluation.runner import EvalConfig, _jsonable
+    from evaluation.runner import EvalConfig
+    from uvmaps.cli import jsonable
 
     cfg = EvalConfig(exclude_train_of=(Path("data/default"),))
-    record = json.loads(json.dumps(asdict(cfg), default=_jsonable))
+    record = json.loads(json.dumps(jsonable(asdict(cfg))))
     assert record["exclude_train_of"] == ["data/default"] and record["data"] == "data/compact"
 
 

@@ -62,7 +62,7 @@ def test_quick_run_writes_grid_csv_and_tables(tiny_dataset: Path, tiny_checkpoin
 def test_truth_rendered_twice_with_the_same_seed_is_identical(tiny_dataset: Path) -> None:  # noqa: F811
     """Independent of the cache: two renders of the true maps give the same image, so a method
     whose maps equal the truth scores infinite PSNR and every difference comes from the maps."""
-    from evaluation.protocol import ProtocolConfig, _camera, _subject_mesh, read_manifest
+    from evaluation.protocol import ProtocolConfig, protocol_camera, read_manifest, subject_mesh
     from relightify.reconstruct.outputs import relit_render
     from uvmaps.conventions import MAPS, model_space
     from uvmaps.image_io import read_exr
@@ -71,9 +71,9 @@ def test_truth_rendered_twice_with_the_same_seed_is_identical(tiny_dataset: Path
     record = next(r for r in manifest["samples"] if r["split"] == "test")
     folder = tiny_dataset / "samples" / record["id"]
     maps = reflectance_maps(model_space(**{n: read_exr(folder / s.file) for n, s in MAPS.items()}))
-    mesh = _subject_mesh(manifest, record["subject"])
+    mesh = subject_mesh(manifest, record["subject"])
     target = mesh.vertices.mean(0).astype(np.float64)
-    camera = _camera(30.0, 0.0, target, ProtocolConfig(), 40)
+    camera = protocol_camera(30.0, 0.0, target, ProtocolConfig(), 40)
     first = relit_render(mesh, maps, camera, "overcast_03", 4)
     second = relit_render(mesh, maps, camera, "overcast_03", 4)
     assert np.array_equal(first, second)

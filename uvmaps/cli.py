@@ -4,6 +4,7 @@ one line; a known error becomes one ``<command>: error: ...`` line on stderr and
 
 from __future__ import annotations
 
+import json
 import shlex
 import subprocess
 import sys
@@ -11,7 +12,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-__all__ = ["cli_main", "invocation"]
+__all__ = ["cli_main", "invocation", "jsonable", "write_config"]
 
 _command: list[str] | None = None  # the command line cli_main is running, for invocation()
 
@@ -33,6 +34,31 @@ def invocation() -> dict[str, str]:
         commit = "unknown"
     command = shlex.join(["python", "-m", *_command]) if _command else "unknown"
     return {"command": command, "commit": commit}
+
+
+def jsonable(value):
+    """A config value as JSON: paths as strings, tuples, lists and sets as lists, dicts by value
+    (recursively); anything else as it is."""
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (tuple, list, set, frozenset)):
+        return [jsonable(v) for v in value]
+    return value
+
+
+def write_config(path: Path, cfg, **extra) -> dict:
+    """``path`` (a config.json) written atomically: the dataclass ``cfg``'s fields, then
+    ``extra``, then ``invocation()`` (command and commit). Returns the record."""
+    from dataclasses import asdict
+
+    from uvmaps.image_io import atomic_path
+
+    record = jsonable({**asdict(cfg), **extra, **invocation()})
+    with atomic_path(Path(path)) as tmp:
+        tmp.write_text(json.dumps(record, indent=1, default=str) + "\n")
+    return record
 
 
 def cli_main(

@@ -49,6 +49,8 @@ __all__ = [
     "face_submesh",
     "reconstruct",
     "reconstruct_face",
+    "scaled_face",
+    "select_faces",
 ]
 
 KNOWN_FRACTION = 0.75
@@ -326,7 +328,7 @@ class RunSummary:
     failed: dict[str, str] = field(default_factory=dict)
 
 
-def _select_faces(faces: list, all_faces: bool) -> list[tuple[int | None, object]]:
+def select_faces(faces: list, all_faces: bool) -> list[tuple[int | None, object]]:
     """The largest face (by box area; index None), or every face largest first (0, 1, ...)."""
 
     def area(face) -> float:
@@ -339,7 +341,7 @@ def _select_faces(faces: list, all_faces: bool) -> list[tuple[int | None, object
     return list(enumerate(order))
 
 
-def _scaled_face(face, scale: float):
+def scaled_face(face, scale: float):
     """A face detected on the fitting copy, in the full photo's pixels."""
     from datagen.face_detect import Face
 
@@ -423,7 +425,7 @@ def reconstruct(
             detect_seconds = time.perf_counter() - t0
             if not faces:
                 raise ReconstructError(f"{path}: no face found")
-            for index, face in _select_faces(faces, cfg.all_faces):
+            for index, face in select_faces(faces, cfg.all_faces):
                 name = _output_name(path, index)
                 if stem_count:
                     name = f"{name}_{stem_count}"
@@ -435,7 +437,7 @@ def reconstruct(
                     shutil.rmtree(tmp)
                 tmp.mkdir()
                 try:
-                    result = reconstruct_face(photo, _scaled_face(face, scale), model, cfg, tmp,
+                    result = reconstruct_face(photo, scaled_face(face, scale), model, cfg, tmp,
                                               detect_seconds, scale)  # fmt: skip
                     _finish_folder(tmp, final, cfg.overwrite)
                 except BaseException:
