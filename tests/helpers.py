@@ -7,6 +7,20 @@ import numpy as np
 from datagen.mesh import MeshData
 
 
+def require_landmarks_and_renderer() -> None:
+    """Skip the calling test unless dlib, Mitsuba and the 68-point predictor are available."""
+    import pytest
+
+    pytest.importorskip("dlib")
+    pytest.importorskip("mitsuba")
+    from datagen.face_detect import LandmarkError, shape_predictor_path
+
+    try:
+        shape_predictor_path()
+    except LandmarkError as err:
+        pytest.skip(str(err))
+
+
 def mirrored_planes(n: int = 8) -> MeshData:
     """Two unit squares in the plane z = 0 facing +Z, side by side (x in [-1, 0] and [0, 1]).
 

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from evaluation.protocol import ProtocolInputs, model_resolution
+from tests.helpers import require_landmarks_and_renderer
 
 RES, UNWRAP_RES, SIZE = 64, 128, 256
 ROOT = Path(__file__).resolve().parents[1]
@@ -45,14 +46,7 @@ def tiny_data(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def scene():
     """A face of the embedded model (mesh, skin maps) under a shipped map, and its centre."""
-    pytest.importorskip("dlib")
-    pytest.importorskip("mitsuba")
-    from datagen.face_detect import LandmarkError, shape_predictor_path
-
-    try:
-        shape_predictor_path()
-    except LandmarkError as err:
-        pytest.skip(str(err))
+    require_landmarks_and_renderer()
     import torch
 
     from datagen.default_faces import FaceGenerator, skin_maps

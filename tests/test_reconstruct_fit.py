@@ -13,6 +13,7 @@ import pytest
 from datagen.camera import Camera
 from datagen.face_model import FaceModel, FaceParams
 from relightify.reconstruct.fit import FitConfig, FitError, fit_landmarks
+from tests.helpers import require_landmarks_and_renderer
 
 SIZE = 256
 EXACT = FitConfig(contour_follows_yaw=False, snap_landmarks_to_surface=False)
@@ -106,14 +107,7 @@ def test_small_face_warns(model) -> None:
 
 @pytest.fixture(scope="module")
 def rendered_face(model):
-    pytest.importorskip("dlib")
-    pytest.importorskip("mitsuba")
-    from datagen.face_detect import LandmarkError, shape_predictor_path
-
-    try:
-        shape_predictor_path()
-    except LandmarkError as err:
-        pytest.skip(str(err))
+    require_landmarks_and_renderer()
     from datagen.default_faces import FaceGenerator, skin_maps
     from envmaps import DEFAULT_FOLDER, read_envmap
 
