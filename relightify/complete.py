@@ -31,11 +31,20 @@ from relightify.inpaint.constraint import Constraint
 from relightify.inpaint.latent_constraint import encode_partial, paste_observed, seamless_paste
 from uvmaps.conventions import from_network
 
-__all__ = ["DEFAULT_ALGORITHM", "Completion", "complete", "default_params", "sample_prior"]
+__all__ = ["DEFAULT_ALGORITHM", "RECOMMENDED", "Completion", "complete", "default_params",
+           "sample_prior"]  # fmt: skip
 
-DEFAULT_ALGORITHM = "mcg_ddim"
-"""The completion algorithm by default (README, "Evaluation": best diffuse albedo, best texture
-at +-30 and +-90 degrees of yaw, a fifth of MCG's cost)."""
+DEFAULT_ALGORITHM = "repaint"
+"""The completion algorithm by default: RePaint at 100 levels (``RECOMMENDED``). On the
+evaluation's 8 held-out test samples (README, "Evaluation") its diffuse albedo is 4.7 dB above
+MCG+DDIM's (21.5 against 16.8 dB, better on 7 of the 8), its specular albedo 1.1 dB and its
+normals 0.5 dB; MCG+DDIM completes the hidden texture 0.1-0.7 dB better at a third of the cost
+(``--algorithm mcg_ddim``)."""
+
+RECOMMENDED: dict[str, dict] = {"repaint": {"num_steps": 100}}
+"""Settings a sampler gets unless told otherwise, on top of its ``Params`` defaults: RePaint
+visits 100 of the 1,000 levels (910 model calls with its 10 x 10 jumps, the setting the
+evaluation measured) instead of all of them (9,640 calls)."""
 
 
 @dataclass
@@ -66,11 +75,13 @@ class Completion:
 
 
 def default_params(name: str, **given):
-    """The sampler's ``Params`` with the given fields set; fields it does not have and None
-    values are ignored (one set of command-line options serves every sampler)."""
+    """The sampler's ``Params`` with ``RECOMMENDED`` and then the given fields set; fields it
+    does not have and None values are ignored (one set of command-line options serves every
+    sampler)."""
     mod = sampler_module(name)
     names = {f.name for f in dataclasses.fields(mod.Params)}
-    return mod.Params(**{k: v for k, v in given.items() if k in names and v is not None})
+    values = {**RECOMMENDED.get(name, {}), **{k: v for k, v in given.items() if v is not None}}
+    return mod.Params(**{k: v for k, v in values.items() if k in names})
 
 
 def _run(model, name: str, params, constraint, batch: int, seed: int, device, callback):
@@ -114,20 +125,19 @@ def complete(
 ) -> Completion:
     """Complete partial maps with one of ``relightify.inpaint``'s samplers.
 
-    model: a ``relightify.model.LatentModel`` (its device is used); maps: (B, 10, res, res)
-    in [-1, 1], meaningful where observed; observed: {map name: known_mask (B|1, 1, res,
-    res)}, 1 where that map is observed (``{"texture": m}`` for the paper's setting);
-    layout_mask: (B|1, 1, res, res) the UV layout's face region (holes are filled only inside
-    it; pass it whenever the layout has a background); params: the sampler's ``Params``
-    (default: its defaults); samples: completions per input, each from its own start noise;
-    seed: of the start noise and every step's noise; paste_known: put the observed texels back
-    into the decoded maps; seamless: do it with ``seamless_paste`` (the completion's level
+    model: a ``relightify.model.LatentModel`` (its device is used); maps: (B, 10, res, res) in
+    [-1, 1], meaningful where observed; observed: {map name: known_mask (B|1, 1, res, res)}, 1
+    where that map is observed (``{"texture": m}`` for the paper's setting); layout_mask: (B|1,
+    1, res, res) the UV layout's face region (holes are filled only inside it; pass it whenever
+    the layout has a background); params: the sampler's ``Params`` (default:
+    ``default_params(algorithm)``); samples: completions per input, each from its own start
+    noise; seed: of the start noise and every step's noise; paste_known: put the observed texels
+    back into the decoded maps; seamless: do it with ``seamless_paste`` (the completion's level
     matched to the observed texels around each hole, no colour step at the mask edge; README,
     "Seamless paste") instead of a plain replacement; callback: gets every step's report."""
     if samples < 1:
         raise ValueError(f"samples must be at least 1, got {samples}")
-    mod = sampler_module(algorithm)
-    params = params if params is not None else mod.Params()
+    params = params if params is not None else default_params(algorithm)
     device = next(model.parameters()).device
     maps = maps.to(device)
     observed = {k: v.to(device) for k, v in observed.items()}
@@ -182,8 +192,7 @@ def sample_prior(
     """``n`` unconditional samples of the prior (the paper's Fig. 3), decoded."""
     if n < 1:
         raise ValueError(f"n must be at least 1, got {n}")
-    mod = sampler_module(algorithm)
-    params = params if params is not None else mod.Params()
+    params = params if params is not None else default_params(algorithm)
     device = next(model.parameters()).device
     decoded, z0, calls, seconds, residuals, step_seconds = _run(
         model, algorithm, params, None, n, seed, device, callback
