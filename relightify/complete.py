@@ -38,8 +38,8 @@ DEFAULT_ALGORITHM = "repaint"
 """The completion algorithm by default: RePaint at 100 levels (``RECOMMENDED``). On the
 evaluation's 8 held-out test samples (README, "Evaluation") its diffuse albedo is 4.7 dB above
 MCG+DDIM's (21.5 against 16.8 dB, better on 7 of the 8), its specular albedo 1.1 dB and its
-normals 0.5 dB; MCG+DDIM completes the hidden texture 0.1-0.7 dB better at a third of the cost
-(``--algorithm mcg_ddim``)."""
+normals 0.5 dB; MCG+DDIM completes the hidden texture 0.2-0.7 dB better from 30 to 90 degrees
+of yaw (0.1 dB worse at 0) at a third of the cost (``--algorithm mcg_ddim``)."""
 
 RECOMMENDED: dict[str, dict] = {"repaint": {"num_steps": 100}}
 """Settings a sampler gets unless told otherwise, on top of its ``Params`` defaults: RePaint
