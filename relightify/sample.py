@@ -67,10 +67,11 @@ class SampleConfig:
     unconditional: int = 0
     """N > 0: write N samples of the prior instead of a completion."""
     algorithm: Algorithm | None = None
-    """Sampler; default mcg_ddim for a completion (see README, "Evaluation"), ddpm for the
-    prior."""
+    """Sampler; default repaint for a completion (``relightify.complete.DEFAULT_ALGORITHM``; see
+    README, "Evaluation"), ddpm for the prior."""
     steps: int | None = None
-    """Reverse steps; default: the algorithm's (T, or 200 for ddim and mcg_ddim)."""
+    """Reverse steps (levels); default: the algorithm's (T; 200 for ddim and mcg_ddim; 100 for
+    repaint, ``relightify.complete.RECOMMENDED``)."""
     step_size: float | None = None
     """MCG's alpha (for norm l2: the step along the normalised gradient); default: the
     algorithm's."""
