@@ -65,8 +65,9 @@ class RelitConfig:
     """Shared cache of protocol inputs and completions; renders go to ``CACHE/relit``."""
     samples: int = 3
     """Test subjects (one grid each)."""
-    algorithms: tuple[str, ...] = ("mcg_ddim",)
-    """The model's samplers whose completions are relit (``evaluation.methods.SAMPLERS``)."""
+    algorithms: tuple[str, ...] = ("mcg_ddim", "repaint")
+    """The model's samplers whose completions are relit (``evaluation.methods.SAMPLERS``): the
+    default one (``relightify.complete.DEFAULT_ALGORITHM``) and RePaint."""
     yaw: int = 0
     """The view whose unwrap is completed."""
     envmaps: tuple[str, ...] = ()

@@ -34,12 +34,14 @@ from uvmaps.conventions import from_network
 __all__ = ["DEFAULT_ALGORITHM", "RECOMMENDED", "Completion", "complete", "default_params",
            "sample_prior"]  # fmt: skip
 
-DEFAULT_ALGORITHM = "repaint"
-"""The completion algorithm by default: RePaint at 100 levels (``RECOMMENDED``). On the
-evaluation's 8 held-out test samples (README, "Evaluation") its diffuse albedo is 4.7 dB above
-MCG+DDIM's (21.5 against 16.8 dB, better on 7 of the 8), its specular albedo 1.1 dB and its
-normals 0.5 dB; MCG+DDIM completes the hidden texture 0.2-0.7 dB better from 30 to 90 degrees
-of yaw (0.1 dB worse at 0) at a third of the cost (``--algorithm mcg_ddim``)."""
+DEFAULT_ALGORITHM = "mcg_ddim"
+"""The completion algorithm by default (README, "Evaluation"): on the shipped checkpoint the
+best hidden texture from 30 to 90 degrees of yaw among the samplers measured on 8 held-out
+samples, a third of RePaint's cost, and nearly deterministic given the observed texture (its
+draws hardly differ). RePaint's diffuse albedo is 2.7 dB higher on average over 11 paired
+draws but varies from draw to draw by up to 14 dB on one face and is lower on 3 of the 11, its
+specular albedo is 0.5 dB higher on average and lower on 6 of the 11, and relit renders of 3
+subjects favour MCG+DDIM (``--algorithm repaint`` for it)."""
 
 RECOMMENDED: dict[str, dict] = {"repaint": {"num_steps": 100}}
 """Settings a sampler gets unless told otherwise, on top of its ``Params`` defaults: RePaint

@@ -67,7 +67,7 @@ class SampleConfig:
     unconditional: int = 0
     """N > 0: write N samples of the prior instead of a completion."""
     algorithm: Algorithm | None = None
-    """Sampler; default repaint for a completion (``relightify.complete.DEFAULT_ALGORITHM``; see
+    """Sampler; default mcg_ddim for a completion (``relightify.complete.DEFAULT_ALGORITHM``; see
     README, "Evaluation"), ddpm for the prior."""
     steps: int | None = None
     """Reverse steps (levels); default: the algorithm's (T; 200 for ddim and mcg_ddim; 100 for

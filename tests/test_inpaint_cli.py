@@ -95,21 +95,20 @@ def test_mask_of_the_wrong_size(inputs, tmp_path, capsys) -> None:
     assert not (tmp_path / "texture.png").exists()
 
 
-def test_default_completion_is_repaint_at_100_levels(inputs, tmp_path) -> None:
+def test_default_completion_is_mcg_ddim_and_repaint_runs_100_levels(inputs, tmp_path) -> None:
     from relightify.complete import DEFAULT_ALGORITHM, default_params
     from relightify.model import LatentModel
     from relightify.reconstruct.pipeline import ReconstructConfig
 
-    assert DEFAULT_ALGORITHM == "repaint" == ReconstructConfig().algorithm
-    # 100 levels, a resampling point every 10 with 9 more passes of 10 levels each: 910 calls.
+    assert DEFAULT_ALGORITHM == "mcg_ddim" == ReconstructConfig().algorithm
+    assert complete(inputs, tmp_path, "--steps", "3") == 0
+    record = json.loads((tmp_path / "config.json").read_text())
+    assert record["algorithm"] == "mcg_ddim" and record["model_calls"] == 3
+    # RePaint's recommended 100 levels: a resampling point every 10 levels but the last, each
+    # passed 9 more times over 10 levels: 100 + 9 * 9 * 10 = 910 calls; a given value wins.
     schedule = LatentModel.random("tiny", seed=0).schedule
     assert default_params("repaint").model_calls(schedule) == 100 + 9 * 9 * 10
-    assert default_params("repaint", num_steps=12).num_steps == 12  # a given value wins
-    # --steps 12 with 3 x 2 jumps: 3 resampling points, 3 more calls each.
-    extra = ["--steps", "12", "--jump-length", "3", "--jump-n-sample", "2"]
-    assert complete(inputs, tmp_path, *extra) == 0
-    record = json.loads((tmp_path / "config.json").read_text())
-    assert record["algorithm"] == "repaint" and record["model_calls"] == 12 + 3 * 3
+    assert default_params("repaint", num_steps=12).num_steps == 12
 
 
 def test_unknown_algorithm(inputs, tmp_path, capsys) -> None:

@@ -109,7 +109,7 @@ def test_command_end_to_end_on_tiny_data(tiny, tmp_path: Path) -> None:
         assert float(r["step_truth"]) >= 0 and float(r["step_completion"]) >= 0
         assert np.isfinite(float(r["psnr_hidden"]))
     config = json.loads((out / "config.json").read_text())
-    assert config["prior_samples"] == 6 and config["seam_algorithm"] == "repaint"
+    assert config["prior_samples"] == 6 and config["seam_algorithm"] == "mcg_ddim"
 
 
 def test_command_errors_are_one_line(tmp_path: Path, capsys) -> None:

@@ -39,7 +39,7 @@ def test_quick_run_writes_grid_csv_and_tables(tiny_dataset: Path, tiny_checkpoin
     samples = {r["sample"] for r in rows}
     assert len(samples) == 1 and (out / f"{samples.pop()}.png").is_file()
     methods = {r["method"] for r in rows}
-    assert methods == {TRUTH, "mcg_ddim", "train mean maps", "delighting + flat normal"}
+    assert methods == {TRUTH, "repaint", "mcg_ddim", "train mean maps", "delighting + flat normal"}
     views = {r["view"] for r in rows}
     assert views == {"yaw 0°", "yaw 30°"}
     assert len(rows) == len(methods) * 3  # two maps and the second view

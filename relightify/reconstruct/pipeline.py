@@ -69,9 +69,9 @@ class ReconstructConfig:
 
     checkpoint: Path | None = None
     """Model checkpoint (default: the shipped ``checkpoints/compact_default``)."""
-    algorithm: str = "repaint"  # = relightify.complete.DEFAULT_ALGORITHM (a test checks)
-    """Completion sampler (every one of ``relightify.inpaint``; default: RePaint at 100 levels,
-    ``relightify.complete.DEFAULT_ALGORITHM``, the best reflectance measured)."""
+    algorithm: str = "mcg_ddim"  # = relightify.complete.DEFAULT_ALGORITHM (a test checks)
+    """Completion sampler (every one of ``relightify.inpaint``; ``repaint`` runs at 100 levels,
+    ``relightify.complete.RECOMMENDED``)."""
     samples: int = 1
     """Completions drawn from the posterior (one batch); K > 1 writes ``*_std`` maps."""
     seed: int = 0
