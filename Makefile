@@ -36,8 +36,12 @@ format: $(STAMP)
 	$(VENV)/bin/ruff format .
 	$(VENV)/bin/ruff check --fix .
 
+# Two pytest workers (pytest-xdist; a test file stays on one worker, so its module fixtures
+# are built once), one BLAS/OpenMP thread each so that they do not fight over the cores.
+TEST_WORKERS ?= 2
+
 test: lint
-	$(PY) -m pytest
+	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -m slow
