@@ -34,6 +34,7 @@ from evaluation import methods as M
 from evaluation.runner import (
     EvalConfig,
     Evaluation,
+    batch_of,
     command_main,
     read_metrics,
     score,
@@ -89,31 +90,13 @@ def variant_maps(draws: np.ndarray, partial: np.ndarray, known: np.ndarray,
 
 def _draws(ev: Evaluation, sampler: str, inputs, index: int, k: int) -> np.ndarray:
     """(yaws, K, res, res, 10): the sampler's K decoded draws per yaw, no paste (cached)."""
-    import torch
-
-    from relightify.complete import complete
-    from uvmaps.conventions import to_network
-
-    cfg = ev.cfg
     folder = ev.method_dirs[sampler].with_name(ev.method_dirs[sampler].name + f"-ablation-k{k}")
     path = folder / f"{inputs.sample_id}.npz"
     if path.is_file():
         with np.load(path, allow_pickle=False) as z:
             return z["draws"]
-    yaws = list(inputs.partial)
-    model = ev.context.model
-    res = model.res
-    maps = torch.zeros(len(yaws), 10, res, res)
-    a, b = MAP_CHANNELS["texture"]
-    partial = np.stack([inputs.partial[y] for y in yaws])
-    maps[:, a:b] = to_network(torch.from_numpy(partial).permute(0, 3, 1, 2))
-    known = torch.from_numpy(np.stack([inputs.known[y] for y in yaws]).astype(np.float32))
-    layout = torch.from_numpy(ev.context.layout_mask.astype(np.float32))[None, None]
-    result = complete(model, maps, {"texture": known[:, None]}, layout_mask=layout,
-                      algorithm=sampler, params=M.sampler_params(sampler, cfg.quick),
-                      samples=k, seed=cfg.seed * 1000 + index, paste_known=False)  # fmt: skip
-    draws = result.unit_maps().permute(0, 2, 3, 1).cpu().numpy().astype(np.float32)
-    draws = draws.reshape(len(yaws), k, *draws.shape[1:])
+    draws, _ = M.sampler_draws(sampler, batch_of(inputs), ev.context, ev.sample_seed(index),
+                               samples=k, paste_known=False)  # fmt: skip
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
         np.savez_compressed(f, draws=draws)
     return draws
@@ -141,10 +124,9 @@ def evaluate_variants(cfg: AblationConfig) -> list:
                      for j, y in enumerate(yaws)]  # fmt: skip
         rows += [score(inputs, y, TRAIN_MEAN, ev.context.mean_maps, 0.0, 0.0) for y in yaws]
         draws = _draws(ev, sampler, inputs, index, cfg.draws)
-        partial = np.stack([inputs.partial[y] for y in yaws])
-        known = np.stack([inputs.known[y] for y in yaws])
+        batch = batch_of(inputs)
         for variant in VARIANTS:
-            maps = variant_maps(draws, partial, known, ev.context.layout_mask, variant)
+            maps = variant_maps(draws, batch.partial, batch.known, ev.context.layout_mask, variant)
             label = _label(variant, cfg.draws)
             rows += [score(inputs, y, label, maps[j], 0.0, 0.0) for j, y in enumerate(yaws)]
     return rows

@@ -22,7 +22,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from evaluation.protocol import ProtocolConfig, ProtocolInputs, area_downsample, model_resolution
+from evaluation.metrics import psnr_region
+from evaluation.protocol import ProtocolConfig, ProtocolInputs, model_resolution, unit_normals
 
 __all__ = ["FittedView", "fitted_inputs", "fitted_view"]
 
@@ -111,12 +112,11 @@ def fitted_view(
     raster = rasterize_uv(mesh, unwrap_res)
     texels, observed = unwrap(buffers, fit.camera, raster, min_cos, depth_tolerance)
     partial, known = model_resolution(texels, observed, res)
-    normals = area_downsample(raster.normal, res)
-    normals /= np.maximum(np.linalg.norm(normals, axis=-1, keepdims=True), 1e-12)
+    normals = unit_normals(raster.normal, res)
     if not known.any():
         empty.info.update(info, fitted=False, reason="the fit observes no texel of the face")
         return empty
-    return FittedView(partial, known, normals.astype(np.float32), info)
+    return FittedView(partial, known, normals, info)
 
 
 def _agreement(fitted: FittedView, partial: np.ndarray, known: np.ndarray) -> dict:
@@ -124,10 +124,9 @@ def _agreement(fitted: FittedView, partial: np.ndarray, known: np.ndarray) -> di
     masks, and the PSNR (data range 1) of the fitted texels on the texels both observe."""
     both = fitted.known & known
     union = fitted.known | known
-    mse = float(((fitted.partial - partial)[both] ** 2).mean()) if both.any() else float("nan")
     return {
         "known_iou_vs_true": float(both.sum() / max(union.sum(), 1)),
-        "psnr_shared_vs_true": float(10 * np.log10(1.0 / max(mse, 1e-12))),
+        "psnr_shared_vs_true": psnr_region(fitted.partial, partial, both),
         "known_texels_true": int(known.sum()),
     }
 

@@ -41,6 +41,7 @@ __all__ = [
     "MethodResult",
     "delight",
     "run_method",
+    "sampler_draws",
     "sampler_params",
 ]
 
@@ -151,7 +152,11 @@ def sampler_params(name: str, quick: bool, repaint_levels: int = 100):
     return default_params(name)
 
 
-def _sampler(name: str, batch: Batch, context: Context, seed: int) -> MethodResult:
+def sampler_draws(name: str, batch: Batch, context: Context, seed: int, samples: int = 1,
+                  paste_known: bool = True):  # fmt: skip
+    """(N, samples, res, res, 10) draws of sampler ``name`` in model space [0, 1] for every
+    input of ``batch`` (observed texels put back as ``context.seamless`` says unless
+    ``paste_known`` is False), and the ``relightify.complete.Completion`` that made them."""
     import torch
 
     from relightify.complete import complete
@@ -167,13 +172,16 @@ def _sampler(name: str, batch: Batch, context: Context, seed: int) -> MethodResu
     known = torch.from_numpy(batch.known.astype(np.float32))[:, None]
     layout = torch.from_numpy(context.layout_mask.astype(np.float32))[None, None]
     params = sampler_params(name, context.quick, context.repaint_levels)
-    k = context.posterior_samples
     result = complete(model, maps, {"texture": known}, layout_mask=layout, algorithm=name,
-                      params=params, seed=seed, samples=k,
+                      params=params, seed=seed, samples=samples, paste_known=paste_known,
                       seamless=context.seamless)  # fmt: skip
     out = result.unit_maps().permute(0, 2, 3, 1).cpu().numpy().astype(np.float32)
-    out = out.reshape(n, k, *out.shape[1:]).mean(1)  # row i * k + j is draw j of input i
-    return MethodResult(out, result.model_calls, result.seconds)
+    return out.reshape(n, samples, *out.shape[1:]), result  # row i * k + j: draw j of input i
+
+
+def _sampler(name: str, batch: Batch, context: Context, seed: int) -> MethodResult:
+    draws, result = sampler_draws(name, batch, context, seed, context.posterior_samples)
+    return MethodResult(draws.mean(1), result.model_calls, result.seconds)
 
 
 def run_method(name: str, batch: Batch, context: Context, seed: int = 0) -> MethodResult:

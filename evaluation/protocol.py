@@ -36,6 +36,7 @@ __all__ = [
     "pick_samples",
     "protocol_camera",
     "subject_mesh",
+    "unit_normals",
 ]
 
 YAWS = (0, 30, -30, 60, -60, 90, -90)
@@ -175,6 +176,13 @@ def model_resolution(texels: np.ndarray, observed: np.ndarray, res: int
     known = area_downsample(observed.astype(np.float32), res) >= 1.0 - 1e-6
     partial = area_downsample(texels * observed[..., None], res) * known[..., None]
     return partial.astype(np.float32), known
+
+
+def unit_normals(normals: np.ndarray, res: int) -> np.ndarray:
+    """(R, R, 3) normals of a UV raster -> (res, res, 3) float32: box means, renormalised."""
+    out = area_downsample(normals, res)
+    out /= np.maximum(np.linalg.norm(out, axis=-1, keepdims=True), 1e-12)
+    return out.astype(np.float32)
 
 
 def protocol_camera(yaw: float, pitch: float, target: np.ndarray, cfg: ProtocolConfig, size: int):
@@ -323,8 +331,7 @@ def build_inputs(dataset: Path, manifest: dict, record: dict, cfg: ProtocolConfi
         radiance, observed = unwrap(render, cam, raster, cfg.min_cos, cfg.depth_tolerance)
         partial[yaw], known[yaw] = model_resolution(camera_encode(radiance), observed, cfg.res)
         photos[yaw] = camera_encode(render.image).astype(np.float32)
-    normals = area_downsample(raster.normal, cfg.res)
-    normals /= np.maximum(np.linalg.norm(normals, axis=-1, keepdims=True), 1e-12)
+    normals = unit_normals(raster.normal, cfg.res)
     return ProtocolInputs(
         record["id"], record["subject"], record["envmap"], partial, known, truth,
         fused_texture, face, normals.astype(np.float32), photos,

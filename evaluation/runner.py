@@ -41,6 +41,7 @@ from uvmaps.image_io import atomic_path, output_folder_problem
 
 __all__ = [
     "EvalConfig",
+    "batch_of",
     "command_main",
     "evaluate",
     "metrics_rows",
@@ -200,8 +201,9 @@ class Evaluation:
         # changes whenever a finished dataset is re-merged at another commit).
         dataset = _key([self.manifest.get("config"), self.manifest.get("samples")])
         root = cfg.cache / f"protocol-{self.protocol.key()}-{dataset}"
-        true_geometry = ProtocolConfig(**{**asdict(self.protocol), "fitted": False})
-        self.true_input_dir = cfg.cache / f"protocol-{true_geometry.key()}-{dataset}" / "inputs"
+        self.true_protocol = ProtocolConfig(**{**asdict(self.protocol), "fitted": False})
+        self.true_input_dir = (cfg.cache / f"protocol-{self.true_protocol.key()}-{dataset}"
+                               / "inputs")  # fmt: skip
         self.detector = None
         if cfg.uvdb is not None:
             from evaluation.uvdb import load_uvdb
@@ -241,8 +243,7 @@ class Evaluation:
         if self.protocol.fitted and true_path.is_file():
             inputs = ProtocolInputs.load(true_path)
         else:
-            true_geometry = ProtocolConfig(**{**asdict(self.protocol), "fitted": False})
-            inputs = build_inputs(self.cfg.data, self.manifest, record, true_geometry,
+            inputs = build_inputs(self.cfg.data, self.manifest, record, self.true_protocol,
                                   seed=self.cfg.seed + index)  # fmt: skip
             inputs.save(true_path)
         if self.protocol.fitted:
@@ -254,27 +255,36 @@ class Evaluation:
             inputs.save(path)
         return inputs
 
+    def sample_seed(self, index: int) -> int:
+        """The seed of every method's completions of the run's ``index``-th sample."""
+        return self.cfg.seed * 1000 + index
+
     def completions(self, method: str, inputs: ProtocolInputs, index: int) -> dict:
         path = self.method_dirs[method] / f"{inputs.sample_id}.npz"
         if path.is_file():
             with np.load(path, allow_pickle=False) as z:
                 return {"maps": z["maps"], "calls": float(z["calls"]),
                         "seconds": float(z["seconds"])}  # fmt: skip
-        yaws = list(inputs.partial)
-        batch = M.Batch(
-            np.stack([inputs.partial[y] for y in yaws]),
-            np.stack([inputs.known[y] for y in yaws]),
-            np.repeat(inputs.face_mask[None], len(yaws), 0),
-        )
-        result = M.run_method(method, batch, self.context, seed=self.cfg.seed * 1000 + index)
+        batch = batch_of(inputs)
+        result = M.run_method(method, batch, self.context, seed=self.sample_seed(index))
         record = {
             "maps": result.maps.astype(np.float32),
             "calls": result.model_calls,  # every call denoises the whole batch
-            "seconds": result.seconds / len(yaws),
+            "seconds": result.seconds / len(batch),
         }
         with atomic_path(path) as tmp, open(tmp, "wb") as f:
             np.savez_compressed(f, **record)
         return record
+
+
+def batch_of(inputs: ProtocolInputs) -> M.Batch:
+    """Every view of a sample as one batch of the methods (in the order of ``inputs.partial``)."""
+    yaws = list(inputs.partial)
+    return M.Batch(
+        np.stack([inputs.partial[y] for y in yaws]),
+        np.stack([inputs.known[y] for y in yaws]),
+        np.repeat(inputs.face_mask[None], len(yaws), 0),
+    )
 
 
 def score(inputs: ProtocolInputs, yaw: int, method: str, maps: np.ndarray, calls: float,
@@ -336,7 +346,7 @@ def evaluate(cfg: EvalConfig, extra_methods=None, examples: list | None = None,
             shown[method] = done["maps"]
             for j, yaw in enumerate(inputs.partial):
                 rows.append(score(inputs, yaw, method, done["maps"][j], done["calls"],
-                                   done["seconds"]))  # fmt: skip
+                                  done["seconds"]))  # fmt: skip
             bar.update(1)
         for name, fn in (extra_methods or {}).items():
             maps = [fn(inputs, yaw, ev.context) for yaw in inputs.partial]
