@@ -228,8 +228,17 @@ def head_angles(R: np.ndarray) -> tuple[float, float, float]:
 
 def _surface_landmarks(model: FaceModel, radius: float = 0.003, depth: float = 0.005):
     """Landmark vertices (68,) with those deep behind the face's front replaced (FitConfig)."""
-    v = np.asarray(model.mean_vertices, np.float64)
-    out = np.asarray(model.landmark_vertices, np.int64).copy()
+    return surface_landmark_vertices(model.mean_vertices, model.landmark_vertices, radius, depth)
+
+
+def surface_landmark_vertices(
+    vertices: np.ndarray, landmarks: np.ndarray, radius: float = 0.003, depth: float = 0.005
+) -> np.ndarray:
+    """Landmark vertex indices (68,) of a face (V, 3) facing +Z, with each one lying more than
+    ``depth`` metres behind the front-most vertex within ``radius`` of it (in x, y) replaced
+    by that vertex (``FitConfig.snap_landmarks_to_surface``)."""
+    v = np.asarray(vertices, np.float64)
+    out = np.asarray(landmarks, np.int64).copy()
     for k, j in enumerate(out):
         near = np.flatnonzero(np.linalg.norm(v[:, :2] - v[j, :2], axis=1) < radius)
         front = near[np.argmax(v[near, 2])]

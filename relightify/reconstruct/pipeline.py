@@ -24,6 +24,12 @@ complete, so that a folder that exists is always whole). The steps and their mod
    a band of ``BLEND_BAND`` model texels inside the mask edge; the reflectance maps are
    upsampled from the model's resolution (64 px for the compact model).
 
+With ``--face-model bfm|flame|lsfm`` (:mod:`relightify.reconstruct.face_models`) the user's
+model is fitted instead of the shipped one, the photo unwrapped in its UV layout and resampled
+into the shipped layout for completion, and the maps resampled back for export on the user's
+mesh (:mod:`relightify.reconstruct.layout_map`); the texture keeps the photo's texels as
+unwrapped in the user's layout.
+
 The photo is taken as the model's texture encoding T as it is (sRGB): a photo's exposure and
 white balance are then the texture's, which is what a texture of that photo should show.
 """
@@ -35,6 +41,7 @@ import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -110,6 +117,19 @@ class ReconstructConfig:
     """torch CPU threads (default: torch's)."""
     device: str = "auto"
     """torch device: auto, cpu, cuda, cuda:N, mps."""
+    face_model: Literal["default", "bfm", "flame", "lsfm"] = "default"
+    """Morphable model to fit: the shipped CC0 one, or the user's Basel Face Model 2017/2019
+    (HDF5), FLAME (pickle) or LSFM (.mat) file of ``--face-model-file``. A user's model is
+    unwrapped in its own UV layout, resampled into the shipped layout for completion and back
+    for export on its own mesh (``relightify.reconstruct.layout_map``)."""
+    face_model_file: Path | None = None
+    """The user's model file (with ``--face-model bfm``, ``flame`` or ``lsfm``)."""
+    face_model_uv_obj: Path | None = None
+    """An OBJ of the user's model mesh (the same ``v`` lines in the same order) with ``vt``
+    texture coordinates: its UV layout, which the unwrap needs (the model files have none)."""
+    landmark_vertices: Path | None = None
+    """The user's model's 68 iBUG landmark vertex indices (a .npy array or a text file of
+    integers, indices into the model file's vertices); needed by a user's model."""
 
 
 @dataclass
@@ -218,15 +238,19 @@ def _finish_folder(tmp: Path, final: Path, overwrite: bool) -> None:
 
 def reconstruct_face(
     photo, face, model, cfg: ReconstructConfig, out: Path, detect_seconds: float = 0.0,
-    fitting_scale: float = 1.0,
+    fitting_scale: float = 1.0, face_setup=None,
 ) -> FaceResult:  # fmt: skip
     """Reconstruct one detected face of a :class:`relightify.reconstruct.photo.Photo` into
     the folder ``out`` (created; it must not exist): every file of the module notes.
     ``detect_seconds`` and ``fitting_scale`` (of the detection, done per photo by the caller)
-    go into ``fit.json``."""
+    go into ``fit.json``. ``face_setup``: the morphable model fitted
+    (:func:`relightify.reconstruct.face_models.prepare_face_model` of ``cfg`` when None); a
+    user's model is unwrapped in its own layout and its maps resampled through its
+    :class:`~relightify.reconstruct.face_models.LayoutTransfer`."""
     from datagen.face_model import FaceModel
     from datagen.uv_raster import rasterize_uv
     from relightify.reconstruct import export, outputs
+    from relightify.reconstruct.face_models import prepare_face_model
     from relightify.reconstruct.fit import fit_landmarks
     from relightify.reconstruct.unwrap import unwrap
     from uvmaps.conventions import MAP_CHANNELS
@@ -240,7 +264,13 @@ def reconstruct_face(
         seconds[stage] = round(now - clock, 3)
         clock = now
 
-    face_model = FaceModel.default()
+    if face_setup is None:
+        face_setup = prepare_face_model(cfg)
+    face_model = face_setup.model
+    transfer = face_setup.transfer
+    if transfer is not None and transfer.res != cfg.tex_res:
+        raise ValueError(f"the face model's layout transfer is for --tex-res {transfer.res}, "
+                         f"not {cfg.tex_res}")  # fmt: skip
     h, w = photo.image.shape[:2]
     fit = fit_landmarks(face_model, face.landmarks, w, h)
     warnings = list(getattr(fit, "warnings", []))
@@ -270,9 +300,15 @@ def reconstruct_face(
     buffers = geometry_buffers(mesh, fit.camera, image)
     raster = rasterize_uv(mesh, cfg.tex_res)
     partial_hi, known_hi = unwrap(buffers, fit.camera, raster, min_cos=cfg.min_cos)
+    region_hi = raster.covered | known_hi
+    if transfer is not None:
+        # The photo in the user's layout (kept for export), then in the shipped layout.
+        user_partial_hi, user_known_hi, user_region_hi = partial_hi, known_hi, region_hi
+        partial_hi, known_hi = transfer.to_shipped.resample_known(partial_hi, known_hi)
+        region_hi = transfer.to_shipped.valid | known_hi
     res = model.res
     partial, known = downsample_partial(partial_hi, known_hi, res)
-    layout = face_model.face_mask_texture(res)
+    layout = FaceModel.default().face_mask_texture(res)
     known &= layout
     lap("unwrap")
     if not known.any():
@@ -282,14 +318,28 @@ def reconstruct_face(
     mean, std = posterior_stats(maps_k)
     lap("complete")
 
-    region_hi = raster.covered | known_hi
     final = outputs.export_maps(mean, partial_hi, known_hi, region_hi, cfg.tex_res, res,
                                 cfg.albedo_detail)  # fmt: skip
+    observed_share = float(known_hi[region_hi].mean())
     from envmaps import DEFAULT_FOLDER
 
     std_maps = None
     if cfg.samples > 1:
         std_maps = {n: std[..., a:b] for n, (a, b) in MAP_CHANNELS.items()}
+    if transfer is not None:
+        final = transfer.maps_to_user(final)
+        # The photo's own texels where the user's layout saw them (not resampled twice).
+        band = BLEND_BAND * cfg.tex_res / res
+        final["texture"] = extend_outside(
+            blend_texture(user_partial_hi, user_known_hi, final["texture"], band),
+            user_region_hi,
+        )
+        if std_maps is not None:
+            std_maps = {n: transfer.to_user.resample(upsample(s, cfg.tex_res))
+                        for n, s in std_maps.items()}  # fmt: skip
+            std_maps = {n: extend_outside(np.maximum(s, 0.0), transfer.to_user.valid)
+                        for n, s in std_maps.items()}  # fmt: skip
+        partial_hi, known_hi, region_hi = user_partial_hi, user_known_hi, user_region_hi
     files = export.write_all(out, mesh, final, std_maps, known_mask=known_hi, camera=fit.camera,
                              envmap_path=DEFAULT_FOLDER / f"{cfg.relight_envmap}.exr")  # fmt: skip
     lap("export")
@@ -305,10 +355,11 @@ def reconstruct_face(
         "fit": fit.to_json(),
         "refine": refinement,
         "model": {"checkpoint": str(cfg.checkpoint or "default"), "res": res},
+        "face_model": face_setup.record,
         "unwrap": {
             "tex_res": cfg.tex_res,
             "min_cos": cfg.min_cos,
-            "observed_share_of_face": float(known_hi[region_hi].mean()),
+            "observed_share_of_face": observed_share,
             "known_fraction_rule": KNOWN_FRACTION,
         },
         "completion": {"algorithm": cfg.algorithm, "samples": cfg.samples, "seed": cfg.seed},
@@ -377,6 +428,9 @@ def check_config(cfg: ReconstructConfig, out: Path) -> None:
     problem = output_folder_problem(out)
     if problem:
         raise ValueError(f"--out {out}: {problem}")
+    from relightify.reconstruct.face_models import check_face_model_flags
+
+    check_face_model_flags(cfg)
     from relightify.inpaint import algorithm as sampler_module
 
     try:
@@ -399,11 +453,13 @@ def reconstruct(
 
     from datagen.face_detect import DlibDetector, LandmarkError
     from relightify.devices import torch_device
+    from relightify.reconstruct.face_models import prepare_face_model
     from relightify.reconstruct.photo import PhotoError, fitting_image, list_photos, read_photo
 
     check_config(cfg, out)
     device = torch_device(cfg.device)
     paths = list_photos(photos)
+    face_setup = prepare_face_model(cfg)
     if cfg.threads is not None:
         torch.set_num_threads(cfg.threads)
     if model is None:
@@ -439,7 +495,7 @@ def reconstruct(
                 tmp.mkdir()
                 try:
                     result = reconstruct_face(photo, scaled_face(face, scale), model, cfg, tmp,
-                                              detect_seconds, scale)  # fmt: skip
+                                              detect_seconds, scale, face_setup)  # fmt: skip
                     _finish_folder(tmp, final, cfg.overwrite)
                 except BaseException:
                     shutil.rmtree(tmp, ignore_errors=True)
