@@ -36,14 +36,16 @@ from evaluation.runner import (
     Evaluation,
     batch_of,
     command_main,
+    read_cached,
     read_metrics,
     score,
+    write_cached,
     write_metrics,
 )
 from evaluation.tables import Table, mean_of, plot_by_yaw, write_tables
 from uvmaps.cli import write_config
 from uvmaps.conventions import MAP_CHANNELS
-from uvmaps.image_io import atomic_path, output_folder_problem
+from uvmaps.image_io import output_folder_problem
 
 __all__ = ["VARIANTS", "AblationConfig", "main", "make_tables", "variant_maps"]
 
@@ -92,13 +94,13 @@ def _draws(ev: Evaluation, sampler: str, inputs, index: int, k: int) -> np.ndarr
     """(yaws, K, res, res, 10): the sampler's K decoded draws per yaw, no paste (cached)."""
     folder = ev.method_dirs[sampler].with_name(ev.method_dirs[sampler].name + f"-ablation-k{k}")
     path = folder / f"{inputs.sample_id}.npz"
-    if path.is_file():
-        with np.load(path, allow_pickle=False) as z:
-            return z["draws"]
-    draws, _ = M.sampler_draws(sampler, batch_of(inputs), ev.context, ev.sample_seed(index),
-                               samples=k, paste_known=False)  # fmt: skip
-    with atomic_path(path) as tmp, open(tmp, "wb") as f:
-        np.savez_compressed(f, draws=draws)
+    seed = ev.sample_seed(index)
+    cached = read_cached(path, seed)
+    if cached is not None:
+        return cached["draws"]
+    draws, _ = M.sampler_draws(sampler, batch_of(inputs), ev.context, seed, samples=k,
+                               paste_known=False)  # fmt: skip
+    write_cached(path, {"draws": draws}, seed)
     return draws
 
 

@@ -20,8 +20,10 @@ delighting of the partial texture (diffuse albedo), and the flat normal (0, 0, 1
 
 from __future__ import annotations
 
+import dataclasses
 import time
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -40,6 +42,7 @@ __all__ = [
     "Context",
     "MethodResult",
     "delight",
+    "parse_sampler_overrides",
     "run_method",
     "sampler_draws",
     "sampler_params",
@@ -73,6 +76,9 @@ class Context:
     """Samplers: observed texels put back with ``seamless_paste`` (else a plain paste)."""
     posterior_samples: int = 1
     """Samplers: completions per input, averaged per texel (the posterior mean); 1: one draw."""
+    sampler_overrides: dict = field(default_factory=dict)
+    """Samplers: ``Params`` fields set on top of the evaluation's settings (each applied to
+    the samplers that have the field), e.g. ``{"step_size": 4.0}``."""
 
 
 @dataclass
@@ -138,18 +144,50 @@ def _biharmonic(batch: Batch, context: Context) -> np.ndarray:
     return out
 
 
-def sampler_params(name: str, quick: bool, repaint_levels: int = 100):
+def sampler_params(name: str, quick: bool, repaint_levels: int = 100,
+                   overrides: Mapping[str, object] | None = None):  # fmt: skip
     """The samplers' settings in the evaluation: their defaults, except RePaint's level count
     (``repaint_levels``, jump 10 x 10, to bound its cost) and, with ``quick``, far fewer steps
-    (for tests only: the figures then mean nothing)."""
+    (for tests only: the figures then mean nothing); then ``overrides`` (fields the sampler
+    does not have are ignored)."""
     from relightify.complete import default_params
 
     if quick:
         steps = {"score_sde": 20, "repaint": 10, "mcg": 20, "mcg_ddim": 10}[name]
-        return default_params(name, num_steps=steps, jump_length=3, jump_n_sample=2)
-    if name == "repaint":
-        return default_params(name, num_steps=repaint_levels)
-    return default_params(name)
+        given = {"num_steps": steps, "jump_length": 3, "jump_n_sample": 2}
+    elif name == "repaint":
+        given = {"num_steps": repaint_levels}
+    else:
+        given = {}
+    return default_params(name, **{**given, **(overrides or {})})
+
+
+def parse_sampler_overrides(items: Sequence[str], samplers: Sequence[str]) -> dict[str, object]:
+    """``FIELD=VALUE`` strings into ``{field: value}``, each value converted to the type of
+    that field in the ``Params`` of the samplers among ``samplers`` that have it; a field none
+    of them has is an error (a typo would otherwise be ignored silently)."""
+    from relightify.inpaint import algorithm as sampler_module
+
+    fields = {}
+    for name in samplers:
+        if name in SAMPLERS:
+            for f in dataclasses.fields(sampler_module(name).Params):
+                fields.setdefault(f.name, getattr(sampler_params(name, False), f.name))
+    out: dict[str, object] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip().replace("-", "_")
+        if not sep or not key:
+            raise ValueError(f"--sampler-param {item!r}: expected FIELD=VALUE, e.g. step_size=4")
+        if key not in fields:
+            raise ValueError(f"--sampler-param {item!r}: none of the samplers {list(samplers)} "
+                             f"has a field {key!r}; fields: {sorted(fields)}")  # fmt: skip
+        current = fields[key]
+        try:
+            out[key] = type(current)(text) if current is not None else int(text)
+        except ValueError as err:
+            raise ValueError(f"--sampler-param {item!r}: {err}") from None
+    return out
 
 
 def sampler_draws(name: str, batch: Batch, context: Context, seed: int, samples: int = 1,
@@ -171,7 +209,7 @@ def sampler_draws(name: str, batch: Batch, context: Context, seed: int, samples:
     maps[:, a:b] = to_network(torch.from_numpy(batch.partial).permute(0, 3, 1, 2))
     known = torch.from_numpy(batch.known.astype(np.float32))[:, None]
     layout = torch.from_numpy(context.layout_mask.astype(np.float32))[None, None]
-    params = sampler_params(name, context.quick, context.repaint_levels)
+    params = sampler_params(name, context.quick, context.repaint_levels, context.sampler_overrides)
     result = complete(model, maps, {"texture": known}, layout_mask=layout, algorithm=name,
                       params=params, seed=seed, samples=samples, paste_known=paste_known,
                       seamless=context.seamless)  # fmt: skip

@@ -40,6 +40,7 @@ PUBLISHED = {
 PAPER_SECONDS = {"score_sde": "17 s", "repaint": "3 min", "mcg": "1 min", "mcg_ddim": "12 s"}
 COLUMNS = [f"{m}_{n}" for n in ("diffuse_albedo", "specular_albedo", "normals")
            for m in ("psnr", "ssim")]  # fmt: skip
+COLUMNS += ["psnr_si_diffuse_albedo", "psnr_wb_diffuse_albedo"]
 
 
 @dataclass
@@ -75,9 +76,15 @@ def make_tables(rows: list[dict], yaw: int, fits: list[dict] | None = None) -> l
     methods = list(dict.fromkeys(r["method"] for r in rows))
     samples = len({r["sample"] for r in rows})
     header = ["method", "Ad PSNR", "Ad SSIM", "As PSNR", "As SSIM", "N PSNR", "N SSIM"]
-    t = Table(f"Reflectance from the {yaw}° view (face region, {samples} test samples)", header)
+    gains = ["Ad PSNR up to exposure", "Ad PSNR up to exposure and light colour"]
+    t = Table(f"Reflectance from the {yaw}° view (face region, {samples} test samples)",
+              [*header, *gains])  # fmt: skip
     for m in methods:
         t.add(m, *[mean_of(rows, c, method=m) for c in COLUMNS])
+    t.note = ("The last two columns score the diffuse albedo after the least-squares linear "
+              "gain onto the truth (one scalar; one per channel): a photo fixes the albedo "
+              "only up to the camera's exposure and the light's colour "
+              "(evaluation/metrics.py).")  # fmt: skip
     p = Table("Published figures on other data (Relightify Tables 2 and 4; not ours)", header)
     for name, figures in PUBLISHED.items():
         p.add(name, *figures)
@@ -91,7 +98,7 @@ def make_tables(rows: list[dict], yaw: int, fits: list[dict] | None = None) -> l
                    "sample is completed in as many calls). Seconds: the sampling loop of that "
                    "batch over its size, CPU threads as configured.")  # fmt: skip
     if fits:
-        t.note = fit_note([f for f in fits if f["yaw"] == yaw])
+        t.note += " " + fit_note([f for f in fits if f["yaw"] == yaw])
         return [t, timing, fit_table(fits), p]
     return [t, timing, p]
 

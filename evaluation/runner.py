@@ -24,7 +24,7 @@ import numpy as np
 
 from envmaps import envmap_family
 from evaluation import methods as M
-from evaluation.metrics import psnr_region, ssim_region
+from evaluation.metrics import psnr_gain_invariant, psnr_region, ssim_region
 from evaluation.protocol import (
     YAWS,
     ProtocolConfig,
@@ -84,6 +84,9 @@ class EvalConfig:
     posterior_samples: int = 1
     """Samplers: draws per input whose per-texel mean is scored (the posterior mean, the
     least-squares estimate); 1: a single draw, as the paper."""
+    sampler_param: tuple[str, ...] = ()
+    """Samplers: ``FIELD=VALUE`` settings on top of their defaults (e.g. ``step_size=4`` for
+    MCG and MCG+DDIM), each applied to the samplers whose ``Params`` have that field."""
     yaws: tuple[int, ...] = YAWS
     seed: int = 0
     threads: int = 2
@@ -138,8 +141,31 @@ class Row:
     ssim_specular_albedo: float
     psnr_normals: float
     ssim_normals: float
+    psnr_si_diffuse_albedo: float  # up to one linear gain (the photo's exposure)
+    psnr_wb_diffuse_albedo: float  # up to a linear gain per channel (exposure and light colour)
     model_calls: float  # per completion: the batch's calls (each call denoises all of it)
     seconds: float  # per completion: the batch's sampling time over its size
+
+
+_FIRST_PARAMS = {
+    "score_sde": {"num_steps": None},
+    "repaint": {"num_steps": None, "jump_length": 10, "jump_n_sample": 10},
+    "mcg": {"num_steps": None, "step_size": 0.5, "norm": "l2"},
+    "mcg_ddim": {"num_steps": 200, "eta": 0.0, "step_size": 0.5, "norm": "l2"},
+}
+"""Each sampler's resolved ``Params`` in the evaluation before they entered the cache key."""
+_FIRST_QUICK_STEPS = {"score_sde": 20, "repaint": 10, "mcg": 20, "mcg_ddim": 10}
+
+
+def _first_params(method: str, quick: bool, repaint_levels: int) -> dict:
+    params = dict(_FIRST_PARAMS[method])
+    if quick:
+        params["num_steps"] = _FIRST_QUICK_STEPS[method]
+        if method == "repaint":
+            params.update(jump_length=3, jump_n_sample=2)
+    elif method == "repaint":
+        params["num_steps"] = repaint_levels
+    return params
 
 
 def _key(value) -> str:
@@ -193,8 +219,9 @@ class Evaluation:
         layout = FaceModel.default().face_mask_texture(res)
         if cfg.posterior_samples < 1:
             raise ValueError(f"--posterior-samples must be at least 1, got {cfg.posterior_samples}")
+        overrides = M.parse_sampler_overrides(cfg.sampler_param, cfg.methods)
         self.context = M.Context(mean_maps, layout, self.model, cfg.quick, cfg.repaint_levels,
-                                 cfg.seamless, cfg.posterior_samples)  # fmt: skip
+                                 cfg.seamless, cfg.posterior_samples, overrides)  # fmt: skip
         # The inputs depend on the dataset as much as on the protocol: two datasets share
         # sample ids (subject index and map slot) but not their subjects' maps or lighting.
         # Keyed by the manifest's config and samples, not its bytes (its code_version stamp
@@ -222,15 +249,20 @@ class Evaluation:
         self.method_dirs = {m: root / f"{m}-{_key(self._method_key(m, ckpt))}" for m in cfg.methods}
 
     def _method_key(self, method: str, ckpt: str | None) -> list:
-        """Everything that changes a method's completions. The sampler options added later
-        (seamless paste, posterior samples) enter only when they differ from the plain
-        single-draw paste of the first version, so that its cached completions stay valid."""
+        """Everything that changes a method's completions. What was added to the key later
+        (seamless paste, posterior samples, the sampler's resolved ``Params``) enters only when
+        it differs from the first version's (a plain single-draw paste, ``_FIRST_PARAMS``), so
+        that the completions cached then stay valid and a changed default never reuses them."""
         cfg = self.cfg
         key = [method, ckpt, cfg.quick, cfg.repaint_levels, cfg.seed, cfg.data]
         if method in M.SAMPLERS:
             extra = {"seamless": cfg.seamless, "posterior_samples": cfg.posterior_samples}
             if extra != {"seamless": False, "posterior_samples": 1}:
                 key.append(extra)
+            params = asdict(M.sampler_params(method, cfg.quick, cfg.repaint_levels,
+                                             self.context.sampler_overrides))  # fmt: skip
+            if params != _first_params(method, cfg.quick, cfg.repaint_levels):
+                key.append({"params": params})
         return key
 
     def inputs(self, record: dict, index: int) -> ProtocolInputs:
@@ -261,20 +293,40 @@ class Evaluation:
 
     def completions(self, method: str, inputs: ProtocolInputs, index: int) -> dict:
         path = self.method_dirs[method] / f"{inputs.sample_id}.npz"
-        if path.is_file():
-            with np.load(path, allow_pickle=False) as z:
-                return {"maps": z["maps"], "calls": float(z["calls"]),
-                        "seconds": float(z["seconds"])}  # fmt: skip
+        seed = self.sample_seed(index)
+        cached = read_cached(path, seed)
+        if cached is not None:
+            return {"maps": cached["maps"], "calls": float(cached["calls"]),
+                    "seconds": float(cached["seconds"])}  # fmt: skip
         batch = batch_of(inputs)
-        result = M.run_method(method, batch, self.context, seed=self.sample_seed(index))
+        result = M.run_method(method, batch, self.context, seed=seed)
         record = {
             "maps": result.maps.astype(np.float32),
             "calls": result.model_calls,  # every call denoises the whole batch
             "seconds": result.seconds / len(batch),
         }
-        with atomic_path(path) as tmp, open(tmp, "wb") as f:
-            np.savez_compressed(f, **record)
+        write_cached(path, record, seed)
         return record
+
+
+def read_cached(path: Path, seed: int) -> dict[str, np.ndarray] | None:
+    """The arrays of a cached completion file made with ``seed``; None when there is none, or
+    when it was made with another seed (the sample sat at another position of an earlier run's
+    ``--ids``; it is then made again). Files written before the seed was recorded carry none
+    and are taken as they are."""
+    if not path.is_file():
+        return None
+    with np.load(path, allow_pickle=False) as z:
+        record = {k: z[k] for k in z.files}
+    if "seed" in record and int(record.pop("seed")) != seed:
+        return None
+    return record
+
+
+def write_cached(path: Path, record: dict, seed: int) -> None:
+    """Write a completion file atomically, with the seed that made it."""
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez_compressed(f, **record, seed=np.int64(seed))
 
 
 def batch_of(inputs: ProtocolInputs) -> M.Batch:
@@ -304,6 +356,13 @@ def score(inputs: ProtocolInputs, yaw: int, method: str, maps: np.ndarray, calls
         c = slice(*MAP_CHANNELS[name])
         figures[f"psnr_{name}"] = psnr_region(maps[..., c], inputs.truth[..., c], face)
         figures[f"ssim_{name}"] = ssim_region(maps[..., c], inputs.truth[..., c], face)
+    if inputs.has_reflectance:
+        c = slice(*MAP_CHANNELS["diffuse_albedo"])
+        albedo, truth = maps[..., c], inputs.truth[..., c]
+        figures["psnr_si_diffuse_albedo"] = psnr_gain_invariant(albedo, truth, face)
+        figures["psnr_wb_diffuse_albedo"] = psnr_gain_invariant(albedo, truth, face, True)
+    else:
+        figures["psnr_si_diffuse_albedo"] = figures["psnr_wb_diffuse_albedo"] = float("nan")
     return Row(
         inputs.sample_id, inputs.subject, inputs.envmap, envmap_family(inputs.envmap), method,
         yaw, float(known.sum() / max(face.sum(), 1)),

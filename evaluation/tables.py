@@ -19,7 +19,7 @@ def mean_of(rows: Sequence[dict], value: str, **where) -> float:
     picked = []
     for r in rows:
         if all(w(r[k]) if callable(w) else r[k] == w for k, w in where.items()):
-            v = float(r[value])
+            v = float(r.get(value, math.nan))  # a column an older metrics.csv lacks: NaN
             if not math.isnan(v):
                 picked.append(v)
     return sum(picked) / len(picked) if picked else float("nan")

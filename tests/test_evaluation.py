@@ -5,6 +5,7 @@ tiny dataset (quick mode), including resumption from the cache and --from-metric
 from __future__ import annotations
 
 import csv
+import dataclasses
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -15,7 +16,7 @@ import pytest
 from skimage.metrics import peak_signal_noise_ratio, structural_similarity
 
 from evaluation import methods as M
-from evaluation.metrics import psnr_region, ssim_region
+from evaluation.metrics import psnr_gain_invariant, psnr_region, ssim_region
 from evaluation.protocol import area_downsample
 from relightify.reconstruct.unwrap import unwrap
 
@@ -41,6 +42,57 @@ def test_metrics_match_scikit_image() -> None:
     mse = ((x - y) ** 2)[region].mean()
     assert psnr_region(x, y, region) == pytest.approx(10 * np.log10(1 / mse), abs=1e-9)
     assert np.isnan(psnr_region(x, y, np.zeros((32, 32), bool)))
+
+
+def test_gain_invariant_psnr_removes_exactly_a_linear_gain() -> None:
+    from uvmaps.conventions import linear_to_srgb, srgb_to_linear
+
+    rng = np.random.default_rng(1)
+    truth = rng.uniform(0.2, 0.8, (16, 16, 3)).astype(np.float32)
+    face = rng.random((16, 16)) < 0.7
+    lin = srgb_to_linear(truth)
+    # Half the albedo (twice the exposure): no error once the one gain is removed.
+    darker = linear_to_srgb(0.5 * lin)
+    assert psnr_region(darker, truth, face) < 25.0
+    assert psnr_gain_invariant(darker, truth, face) > 60.0
+    # Another light colour is a gain per channel: only the per-channel score removes it, and
+    # the scalar score is the PSNR after the closed-form least-squares scalar.
+    tinted = linear_to_srgb(lin * np.array([0.5, 0.8, 1.0], np.float32))
+    assert psnr_gain_invariant(tinted, truth, face, per_channel=True) > 60.0
+    t, y = srgb_to_linear(tinted)[face].astype(np.float64), lin[face].astype(np.float64)
+    g = (t * y).sum() / (t * t).sum()
+    expected = psnr_region(linear_to_srgb(srgb_to_linear(tinted) * g), truth, face)
+    assert psnr_gain_invariant(tinted, truth, face) == pytest.approx(expected, abs=1e-4)
+    assert psnr_gain_invariant(tinted, truth, face) < 40.0
+    # A change of structure is not a gain: the score stays finite and at most ~ the plain one.
+    noisy = np.clip(truth + 0.05 * rng.normal(size=truth.shape), 0, 1).astype(np.float32)
+    assert psnr_gain_invariant(noisy, truth, face) == pytest.approx(
+        psnr_region(noisy, truth, face), abs=0.3
+    )
+    assert np.isnan(psnr_gain_invariant(noisy, truth, np.zeros((16, 16), bool)))
+
+
+def test_sampler_overrides_are_typed_checked_and_change_the_cache_key() -> None:
+    from evaluation.runner import _first_params
+
+    over = M.parse_sampler_overrides(["step_size=4", "num-steps=50"], ["mean", "mcg_ddim"])
+    assert over == {"step_size": 4.0, "num_steps": 50}
+    assert isinstance(over["step_size"], float) and isinstance(over["num_steps"], int)
+    params = M.sampler_params("mcg_ddim", False, 100, over)
+    assert (params.step_size, params.num_steps) == (4.0, 50)
+    assert M.sampler_params("repaint", False, 100, over).num_steps == 50  # no step_size field
+    for bad in (["step_size"], ["stepsize=4"], ["step_size=big"]):
+        with pytest.raises(ValueError, match="--sampler-param"):
+            M.parse_sampler_overrides(bad, ["mcg_ddim"])
+    with pytest.raises(ValueError, match="none of the samplers"):
+        M.parse_sampler_overrides(["step_size=4"], ["mean", "repaint"])
+    # The defaults resolve to the first version's params (cached completions stay valid);
+    # any other setting does not.
+    for name in M.SAMPLERS:
+        for quick in (False, True):
+            resolved = dataclasses.asdict(M.sampler_params(name, quick, 100))
+            assert resolved == _first_params(name, quick, 100), (name, quick)
+    assert dataclasses.asdict(params) != _first_params("mcg_ddim", False, 100)
 
 
 @dataclass
@@ -358,3 +410,17 @@ def test_ablation_variants_from_the_same_draws() -> None:
     np.testing.assert_allclose(out["mean of K, seamless paste"][..., 3:], draws.mean(1)[..., 3:],
                                atol=1e-6)  # fmt: skip
     assert not np.allclose(out["one draw, seamless paste"], out["one draw, plain paste"])
+
+
+def test_cached_completions_are_reused_only_with_their_seed(tmp_path: Path) -> None:
+    from evaluation.runner import read_cached, write_cached
+
+    maps = np.arange(12, dtype=np.float32).reshape(3, 4)
+    path = tmp_path / "face_0001_00.npz"
+    assert read_cached(path, 7) is None
+    write_cached(path, {"maps": maps, "calls": 10}, seed=7)
+    again = read_cached(path, 7)
+    assert set(again) == {"maps", "calls"} and np.array_equal(again["maps"], maps)
+    assert read_cached(path, 8) is None  # the sample sat elsewhere in another run's --ids
+    np.savez_compressed(path, maps=maps)  # written before the seed was recorded
+    assert np.array_equal(read_cached(path, 8)["maps"], maps)
