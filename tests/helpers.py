@@ -21,6 +21,23 @@ def require_landmarks_and_renderer() -> None:
         pytest.skip(str(err))
 
 
+def synthetic_face(model, size: int, yaw_deg: float = 20.0, seed: int = 3):
+    """A random face of ``model`` (``FaceParams.sample`` with ``seed``), cut to its face
+    submesh, and a camera ``size`` pixels square at 0.6 m looking at its centre from
+    ``yaw_deg`` degrees of yaw (28-degree field of view): (params, mesh, camera)."""
+    from datagen.camera import Camera
+    from datagen.face_model import FaceParams
+    from relightify.reconstruct.pipeline import face_submesh
+
+    params = FaceParams.sample(model, np.random.default_rng(seed))
+    mesh = face_submesh(model.params_mesh(params))
+    centre = mesh.vertices.mean(0)
+    a = np.radians(yaw_deg)
+    eye = centre + 0.6 * np.array([np.sin(a), 0.0, np.cos(a)])
+    camera = Camera.look_at(tuple(eye), tuple(centre), fov_x_deg=28.0, width=size, height=size)
+    return params, mesh, camera
+
+
 def mirrored_planes(n: int = 8) -> MeshData:
     """Two unit squares in the plane z = 0 facing +Z, side by side (x in [-1, 0] and [0, 1]).
 

@@ -13,7 +13,7 @@ from scipy.ndimage import binary_erosion
 
 from datagen.camera import Camera, render_camera
 from datagen.face_detect import Face
-from datagen.face_model import FaceModel, FaceParams
+from datagen.face_model import FaceModel
 from datagen.uv_bake import SkinMaps
 from datagen.uv_raster import rasterize_uv
 from relightify.reconstruct.photo import PhotoError, fitting_image, read_photo
@@ -26,6 +26,7 @@ from relightify.reconstruct.pipeline import (
 )
 from relightify.reconstruct.unwrap import unwrap
 from relightify.reconstruct.views import geometry_buffers, turned_camera
+from tests.helpers import synthetic_face
 from uvmaps.conventions import camera_encode
 
 SIZE = 160
@@ -63,12 +64,7 @@ class TrueLandmarks:
 def scene(tmp_path_factory):
     """A known face photographed at 20 degrees of yaw under uniform light, as a PNG."""
     model = FaceModel.default()
-    params = FaceParams.sample(model, np.random.default_rng(3))
-    mesh = face_submesh(model.params_mesh(params))
-    centre = mesh.vertices.mean(0)
-    a = np.radians(20.0)
-    eye = centre + 0.6 * np.array([np.sin(a), 0.0, np.cos(a)])
-    camera = Camera.look_at(tuple(eye), tuple(centre), fov_x_deg=28.0, width=SIZE, height=SIZE)
+    params, mesh, camera = synthetic_face(model, SIZE)
     env = np.ones((16, 32, 3), np.float32)
     render = render_camera(mesh, _skin(), env, camera, spp=16, max_depth=2)
     photo = (np.clip(camera_encode(render.image), 0, 1) * 255 + 0.5).astype(np.uint8)

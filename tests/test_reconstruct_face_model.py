@@ -13,7 +13,7 @@ import pytest
 from PIL import Image
 from scipy.ndimage import binary_erosion
 
-from datagen.face_model import FaceModel, FaceParams
+from datagen.face_model import FaceModel
 from datagen.mesh import MeshData
 from datagen.uv_raster import rasterize_uv, texel_uv
 from relightify.reconstruct.face_models import (
@@ -27,6 +27,7 @@ from relightify.reconstruct.layout_map import (
     layout_map,
     umeyama,
 )
+from tests.helpers import synthetic_face
 
 
 @pytest.fixture(scope="module")
@@ -366,7 +367,7 @@ def test_reconstruct_with_a_user_model_in_another_layout(tmp_path, shipped, flam
     layout, and the exported texture, mapped back to the shipped layout, agrees with the
     default path's unwrap of the same photo."""
     pytest.importorskip("mitsuba")
-    from datagen.camera import Camera, render_camera
+    from datagen.camera import render_camera
     from datagen.uv_bake import SkinMaps
     from relightify.model import LatentModel
     from relightify.reconstruct.fit import fit_landmarks
@@ -375,12 +376,7 @@ def test_reconstruct_with_a_user_model_in_another_layout(tmp_path, shipped, flam
     from relightify.reconstruct.views import geometry_buffers
     from uvmaps.conventions import camera_encode
 
-    params = FaceParams.sample(shipped, np.random.default_rng(3))
-    mesh = face_submesh(shipped.params_mesh(params))
-    centre = mesh.vertices.mean(0)
-    a = np.radians(20.0)
-    eye = centre + 0.6 * np.array([np.sin(a), 0.0, np.cos(a)])
-    camera = Camera.look_at(tuple(eye), tuple(centre), fov_x_deg=28.0, width=SIZE, height=SIZE)
+    params, mesh, camera = synthetic_face(shipped, SIZE)
     v, u = np.meshgrid(np.linspace(1, 0, 64), np.linspace(0, 1, 64), indexing="ij")
     albedo = np.stack([0.25 + 0.4 * u, 0.2 + 0.3 * v, 0.15 + 0.1 * u * v], -1)
     skin = SkinMaps(albedo.astype(np.float32), np.full((64, 64, 1), 0.03, np.float32),
