@@ -3,7 +3,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.setup-stamp
 
-.PHONY: setup demo demo-bake dataset-compact train-compact test test-slow lint format bench envmaps face-model clean
+.PHONY: setup demo demo-bake dataset-compact train-compact train-compact-long test test-slow lint format bench envmaps face-model clean
 
 $(STAMP): pyproject.toml scripts/setup.sh
 	bash scripts/setup.sh
@@ -23,6 +23,11 @@ dataset-compact: $(STAMP)
 
 train-compact: $(STAMP)
 	bash scripts/train_compact.sh
+
+# The same chain with a 6,000-step diffusion stage (3x the preset's) on the same autoencoders:
+# checkpoints/compact_long (README, "Training the latent diffusion model").
+train-compact-long: $(STAMP)
+	LDM=out/compact_ldm_long DIFFUSION_STEPS=6000 bash scripts/train_compact.sh
 
 # A single UV-space render of one default face (seconds), into out/demo/.
 demo-bake: $(STAMP)

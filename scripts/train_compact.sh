@@ -11,6 +11,9 @@ AE=${AE:-out/compact_ae_v3}
 LDM=${LDM:-out/compact_ldm_v3}
 THREADS=${THREADS:-2}
 AE_STEPS=${AE_STEPS:-1500}
+DIFFUSION_STEPS=${DIFFUSION_STEPS:-}   # empty: the preset's 2,000 (make train-compact-long: 6,000)
+STEPS_FLAG=()
+[ -n "$DIFFUSION_STEPS" ] && STEPS_FLAG=(--steps "$DIFFUSION_STEPS")
 TIME=(/usr/bin/time -v)
 command -v /usr/bin/time >/dev/null 2>&1 || TIME=()
 mkdir -p out
@@ -21,6 +24,6 @@ mkdir -p out
 "${TIME[@]}" -o out/autoencoders.time "$PY" -m relightify.train autoencoders --data "$DATA" \
     --out "$AE" --threads "$THREADS" --steps "$AE_STEPS" --mirror-augment 0.5 \
     --keep-best-autoencoders
-"${TIME[@]}" -o out/diffusion.time "$PY" -m relightify.train diffusion --data "$DATA" \
-    --autoencoders "$AE" --out "$LDM" --threads "$THREADS" --mirror-augment 0.5
+"${TIME[@]}" -o "out/$(basename "$LDM").time" "$PY" -m relightify.train diffusion --data "$DATA" \
+    --autoencoders "$AE" --out "$LDM" --threads "$THREADS" --mirror-augment 0.5 "${STEPS_FLAG[@]}"
 echo "train_compact: done; the candidate checkpoint is $LDM/model_best.safetensors"
