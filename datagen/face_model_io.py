@@ -42,6 +42,7 @@ import numpy as np
 from datagen.face_model import FaceModel, FaceModelError
 
 __all__ = [
+    "LandmarkMapError",
     "load_bfm",
     "load_face_model",
     "load_flame",
@@ -51,6 +52,11 @@ __all__ = [
 
 
 # ----------------------------------------------------------------------------- shared parts
+
+
+class LandmarkMapError(FaceModelError):
+    """A ``landmark_vertices=`` map that does not fit the model: an index outside its
+    vertices, or a vertex that no triangle of the UV OBJ uses."""
 
 
 def load_face_model(path: str | Path, **kwargs) -> FaceModel:
@@ -136,6 +142,15 @@ def _assemble(
     if faces.min() < 0 or faces.max() >= n:
         raise FaceModelError(f"{path}: triangle indices outside [0, {n - 1}]")
     faces = _orient_to_viewer(faces, mean)
+    if landmark_vertices is not None:
+        landmark_vertices = np.asarray(landmark_vertices, np.int64).ravel()
+        bad = np.flatnonzero((landmark_vertices < 0) | (landmark_vertices >= n))
+        if bad.size:
+            k = int(bad[0])
+            raise LandmarkMapError(
+                f"landmark {k} is vertex {landmark_vertices[k]}; a vertex index must lie in "
+                f"[0, {n - 1}] (the model has {n} vertices)"
+            )
     if uv is not None and uv_obj is not None:
         raise FaceModelError(f"{path}: give uv= or uv_obj=, not both")
     if uv is not None:
@@ -155,7 +170,14 @@ def _assemble(
             # A landmark on a seam vertex takes the first split copy of it.
             first = np.full(n, -1)
             first[source[::-1]] = np.arange(len(source))[::-1]
-            landmark_vertices = first[np.asarray(landmark_vertices)]
+            split = first[landmark_vertices]
+            if (split < 0).any():
+                k = int(np.flatnonzero(split < 0)[0])
+                raise LandmarkMapError(
+                    f"landmark {k} is vertex {landmark_vertices[k]}, which no triangle of "
+                    f"{uv_obj} uses"
+                )
+            landmark_vertices = split
     return FaceModel(
         mean,
         faces,

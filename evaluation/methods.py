@@ -171,8 +171,9 @@ def parse_sampler_overrides(items: Sequence[str], samplers: Sequence[str]) -> di
     fields = {}
     for name in samplers:
         if name in SAMPLERS:
+            params = sampler_params(name, False)
             for f in dataclasses.fields(sampler_module(name).Params):
-                fields.setdefault(f.name, getattr(sampler_params(name, False), f.name))
+                fields.setdefault(f.name, getattr(params, f.name))
     out: dict[str, object] = {}
     for item in items:
         key, sep, text = item.partition("=")

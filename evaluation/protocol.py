@@ -334,5 +334,5 @@ def build_inputs(dataset: Path, manifest: dict, record: dict, cfg: ProtocolConfi
     normals = unit_normals(raster.normal, cfg.res)
     return ProtocolInputs(
         record["id"], record["subject"], record["envmap"], partial, known, truth,
-        fused_texture, face, normals.astype(np.float32), photos,
+        fused_texture, face, normals, photos,
     )  # fmt: skip

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from datagen.face_model import FaceModel, FaceModelError
+from datagen.face_model_io import LandmarkMapError
 from datagen.mesh import MeshData
 from relightify.reconstruct.layout_map import LayoutMap, ModelAlignment, align_models, layout_map
 
@@ -120,56 +121,6 @@ def check_face_model_flags(cfg) -> None:
     read_landmark_vertices(cfg.landmark_vertices)
 
 
-def _raw_vertex_count(cfg, model: FaceModel) -> int:
-    """Vertices of the model file itself (before the UV OBJ splits its seams)."""
-    if cfg.face_model_uv_obj is None:
-        return model.n_vertices
-    from datagen.face_model_io import read_obj_uv
-
-    return read_obj_uv(cfg.face_model_uv_obj)[0]
-
-
-def _split_landmarks(cfg, index: np.ndarray, model: FaceModel) -> np.ndarray:
-    """Landmark indices of the file's vertices -> of the model's split vertex list (a
-    landmark on a seam vertex takes its first copy, as the loaders do)."""
-    if cfg.face_model_uv_obj is None:
-        return index
-    from datagen.face_model_io import read_obj_uv
-
-    n_v, _, _, source = read_obj_uv(cfg.face_model_uv_obj)
-    first = np.full(n_v, -1, np.int64)
-    first[source[::-1]] = np.arange(len(source))[::-1]
-    out = first[index]
-    if (out < 0).any():
-        k = int(np.flatnonzero(out < 0)[0])
-        raise ValueError(
-            f"--landmark-vertices {cfg.landmark_vertices}: landmark {k} is vertex {index[k]}, "
-            f"which no triangle of --face-model-uv-obj {cfg.face_model_uv_obj} uses"
-        )
-    return out
-
-
-def _with_landmarks(model: FaceModel, landmarks: np.ndarray) -> FaceModel:
-    """The same model with an iBUG-68 landmark map (the arrays are shared read-only)."""
-    return FaceModel(
-        model.mean_vertices,
-        model.faces,
-        model.identity_basis,
-        model.identity_std,
-        model.expression_basis,
-        model.expression_names,
-        uv=model.uv,
-        face_mask=model.face_mask,
-        landmark_vertices=landmarks,
-        mirror_vertex=model.mirror_vertex,
-        variance_explained=model.variance_explained,
-        expression_kind=model.expression_kind,
-        name=model.name,
-        extras=model.extras,
-        metadata=model.metadata,
-    )
-
-
 def load_user_model(cfg) -> FaceModel:
     """The model of ``--face-model`` (not ``default``) with its UVs and landmark map; a
     ``ValueError`` naming the flag and file for anything unreadable or inconsistent."""
@@ -178,19 +129,17 @@ def load_user_model(cfg) -> FaceModel:
     check_face_model_flags(cfg)
     loader = {"bfm": face_model_io.load_bfm, "flame": face_model_io.load_flame,
               "lsfm": face_model_io.load_lsfm}[cfg.face_model]  # fmt: skip
+    index = read_landmark_vertices(cfg.landmark_vertices)
     try:
-        model = loader(cfg.face_model_file, uv_obj=cfg.face_model_uv_obj)
+        return loader(cfg.face_model_file, uv_obj=cfg.face_model_uv_obj, landmark_vertices=index)
+    except LandmarkMapError as err:
+        raise ValueError(f"--landmark-vertices {cfg.landmark_vertices}: {err}") from None
     except FaceModelError as err:
         raise ValueError(f"--face-model {cfg.face_model} --face-model-file: {err}") from None
     except (OSError, MemoryError) as err:
         raise ValueError(
             f"--face-model-file {cfg.face_model_file}: cannot be read ({err})"
         ) from None
-    index = read_landmark_vertices(cfg.landmark_vertices, _raw_vertex_count(cfg, model))
-    try:
-        return _with_landmarks(model, _split_landmarks(cfg, index, model))
-    except FaceModelError as err:
-        raise ValueError(f"--landmark-vertices {cfg.landmark_vertices}: {err}") from None
 
 
 # ----------------------------------------------------------------------------- layouts
