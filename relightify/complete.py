@@ -35,14 +35,10 @@ __all__ = ["DEFAULT_ALGORITHM", "RECOMMENDED", "Completion", "complete", "defaul
            "sample_prior"]  # fmt: skip
 
 DEFAULT_ALGORITHM = "mcg_ddim"
-"""The completion algorithm by default (README, "Evaluation"): on the shipped checkpoint, over 8
-held-out samples, its hidden texture is 0.2-0.7 dB above RePaint's from 30 to 90 degrees of yaw,
-at a third of RePaint's cost and a sixth of MCG's (MCG's is level with it on 4 samples), and it
-is nearly deterministic given the observed texture (its draws hardly differ). RePaint's diffuse
-albedo is 2.7 dB higher on average over 11 paired draws but varies from draw to draw by up to 14
-dB on one face and is lower on 3 of the 11, its specular albedo is 0.5 dB higher on average and
-lower on 6 of the 11, and relit renders of 3 subjects favour MCG+DDIM (``--algorithm repaint``
-for it)."""
+"""The completion algorithm by default, chosen on the held-out test tables (README,
+"Evaluation": its hidden texture against RePaint's, its cost, and how little its draws vary;
+RePaint's diffuse albedo is higher on average but varies widely from draw to draw;
+``--algorithm repaint`` for it)."""
 
 RECOMMENDED: dict[str, dict] = {"repaint": {"num_steps": 100}}
 """Settings a sampler gets unless told otherwise, on top of its ``Params`` defaults: RePaint
