@@ -258,22 +258,59 @@ def test_turned_camera_equals_a_camera_orbiting_the_head() -> None:
                        atol=1e-6)  # fmt: skip
 
 
-def test_albedo_detail_is_the_photo_over_its_coarse_mean() -> None:
+def test_albedo_detail_takes_the_photos_detail_and_not_its_shading() -> None:
     from relightify.reconstruct.outputs import albedo_detail
     from uvmaps.conventions import linear_to_srgb
 
-    res, f = 4, 8
-    coarse = np.random.default_rng(1).uniform(0.1, 0.6, (res, res, 3))
-    flat = np.repeat(np.repeat(coarse, f, 0), f, 1)
-    known = np.ones((res * f, res * f), bool)
-    # Constant within each model texel: no detail (up to the bilinear upsampling at edges).
-    gain = albedo_detail(linear_to_srgb(flat), known, res, band_px=1.0)
-    assert np.allclose(gain[f // 2 :: f, f // 2 :: f], 1.0, atol=0.15)
-    # A checker of +-20 % on a grey face: the ratio is that checker where observed, 1 outside.
-    checker = 1.0 + 0.2 * np.where((np.indices((32, 32)).sum(0) % 2) == 0, 1.0, -1.0)
-    grey = np.full((32, 32, 3), 0.3) * checker[..., None]
-    half = np.zeros((32, 32), bool)
-    half[:, :16] = True
-    gain = albedo_detail(linear_to_srgb(grey), half, res, band_px=1.0)
-    assert np.allclose(gain[4:28, 2:12], checker[4:28, 2:12, None], atol=1e-3)
-    assert np.allclose(gain[:, 17:], 1.0)
+    n = 64
+    rng = np.random.default_rng(1)
+    yy, xx = np.indices((n, n))
+    checker = 1.0 + 0.2 * np.where((yy + xx) % 2 == 0, 1.0, -1.0)
+    known = np.zeros((n, n), bool)
+    known[:, : n // 2] = True
+    # The model's albedo right and the shading constant: nothing to add (exact, any sigma).
+    albedo = rng.uniform(0.1, 0.6, (n, n, 3)) * checker[..., None]
+    gain = albedo_detail(linear_to_srgb(0.5 * albedo), linear_to_srgb(albedo), known, 3.0, 1.0)
+    assert np.allclose(gain, 1.0, atol=1e-4)
+    # The model knows only a flat albedo; the photo shows a fine checker under a shading ramp
+    # (x1 to x2 across the observed half): the gain is the checker, without the ramp.
+    ramp = np.linspace(1.0, 2.0, n)[None, :, None]
+    photo = linear_to_srgb(np.clip(0.3 * checker[..., None] * ramp, 0, 1))
+    flat = linear_to_srgb(np.full((n, n, 3), 0.4))
+    gain = albedo_detail(photo, flat, known, 3.0, band_px=1.0)
+    inner = (slice(8, n - 8), slice(8, n // 2 - 8))
+    assert np.allclose(gain[inner], checker[inner][..., None], atol=0.01)
+    assert np.allclose(gain[:, n // 2 + 1 :], 1.0)  # hidden: the model's albedo as it is
+    # A highlight ten times the skin is not albedo: the gain stops at the clip.
+    spot = np.full((n, n, 3), 0.05)
+    spot[30:33, 10:13] = 0.5
+    gain = albedo_detail(linear_to_srgb(spot), flat, known, 3.0, 1.0, clip=2.0)
+    assert gain.max() == pytest.approx(2.0) and gain.min() >= 0.5
+
+
+def test_sh_shading_recovers_a_distant_light_on_the_normals() -> None:
+    from relightify.reconstruct.outputs import albedo_detail, sh_basis_unscaled, sh_shading
+    from uvmaps.conventions import linear_to_srgb
+
+    n = 48
+    rng = np.random.default_rng(2)
+    # A hemisphere of normals facing +z, its albedo a random texture, under an order-2 light.
+    yy, xx = (np.indices((n, n)) + 0.5) / n * 1.8 - 0.9
+    z = np.sqrt(np.clip(1.0 - xx**2 - yy**2, 0.05, None))
+    normals = np.stack([xx, yy, z], -1)
+    normals /= np.linalg.norm(normals, axis=-1, keepdims=True)
+    light = np.array([0.6, 0.2, 0.25, 0.3, 0.05, -0.04, 0.03, 0.02, 0.01])[:, None] * [1, 0.9, 0.8]
+    shading = sh_basis_unscaled(normals) @ light
+    albedo = rng.uniform(0.2, 0.6, (n, n, 3))
+    photo = linear_to_srgb(albedo * shading)
+    known = np.ones((n, n), bool)
+    known[:, :8] = False
+    estimate = sh_shading(photo, linear_to_srgb(albedo), normals, known)
+    np.testing.assert_allclose(estimate, shading, rtol=1e-3)  # hidden texels too: the same light
+    # With that shading divided out, a flat model albedo takes the texture's albedo pattern
+    # (its local mean the model's): no light left in it, whatever sigma.
+    flat = linear_to_srgb(np.full((n, n, 3), 0.4))
+    gain = albedo_detail(photo, flat, known, 40.0, 1.0, clip=4.0, shading=estimate)
+    inner = (slice(4, -4), slice(14, -4))
+    ratio = gain[inner] / (albedo[inner] / albedo[known].mean(0))
+    assert np.allclose(ratio, ratio.mean((0, 1)), rtol=0.05)

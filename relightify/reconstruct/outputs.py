@@ -18,13 +18,24 @@ from uvmaps.conventions import (
 )
 
 __all__ = [
+    "DETAIL_CLIP",
+    "DETAIL_SIGMA",
     "albedo_detail",
     "complete_maps",
     "draw_points",
     "export_maps",
     "relit_render",
+    "sh_shading",
+    "world_normals",
     "write_renders",
 ]
+
+DETAIL_SIGMA = 0.5
+"""Default scale of ``--albedo-detail-sigma``: the Gaussian (in model texels) over which the
+shading is taken to be smooth (chosen by measurement; README, "Reconstruction")."""
+DETAIL_CLIP = 2.0
+"""Default of ``--albedo-detail-clip``: the photo's detail scales the albedo by at most this
+factor either way."""
 
 
 def complete_maps(model, partial: np.ndarray, known: np.ndarray, layout: np.ndarray, cfg):
@@ -46,30 +57,100 @@ def complete_maps(model, partial: np.ndarray, known: np.ndarray, layout: np.ndar
     return result.unit_maps().permute(0, 2, 3, 1).cpu().numpy().astype(np.float32)
 
 
-def albedo_detail(texture_hi: np.ndarray, known_hi: np.ndarray, res: int, band_px: float):
-    """The photo's detail finer than the model's texels, as a linear-radiance ratio image
-    (tex_res, tex_res, 3): the texture over its own box mean at ``res`` upsampled again
-    (so its mean over each model texel is about 1), clipped to [1/2, 2], and faded to 1 outside
-    the observed region (the blend weight of ``pipeline.blend_texture``). Multiplying the
-    upsampled diffuse albedo by it puts back brows, lips and pores that a 64 px model cannot
-    hold, under the assumption that shading varies slowly within a model texel."""
-    from relightify.reconstruct.pipeline import blend_texture, upsample
+def albedo_detail(
+    texture_hi: np.ndarray, albedo_hi: np.ndarray, known_hi: np.ndarray, sigma_px: float,
+    band_px: float, clip: float = 2.0, shading: np.ndarray | None = None,
+) -> np.ndarray:  # fmt: skip
+    """The gain (tex_res, tex_res, 3) that puts the photo's albedo detail into the upsampled
+    diffuse albedo ``albedo_hi`` (sRGB [0, 1], as ``texture_hi``). ``shading``: a linear
+    shading estimate (tex_res, tex_res, 3) the texture is divided by first (:func:`sh_shading`
+    of the fitted geometry), so that the local ratio below only has what it misses to remove.
 
-    lin = srgb_to_linear(np.clip(texture_hi, 0.0, 1.0))
-    f = lin.shape[0] // res
-    coarse = lin.reshape(res, f, res, f, 3).mean((1, 3))
-    ratio = np.clip(lin / np.maximum(upsample(coarse, lin.shape[0]), 1e-4), 0.5, 2.0)
-    return blend_texture(ratio, known_hi, np.ones_like(ratio), band_px)
+    In linear radiance the texture is albedo x shading; with the shading smooth over a
+    Gaussian of ``sigma_px`` texels, it is estimated as the ratio of the two local means
+    S = G(T k) / G(A k) over the observed texels k (a normalised convolution, so the hidden
+    side does not leak in), and the albedo where observed is T / S. The gain is that over
+    ``albedo_hi``, clipped to [1/clip, clip] (a specular highlight or a cast shadow is not
+    albedo), and faded to 1 outside the observed region with the blend weight of
+    ``pipeline.blend_texture``. So the coarse level stays the model's and the detail finer
+    than ``sigma_px`` is the photo's: brows, lips, lashes and pores that a 64 px model cannot
+    hold. A larger ``sigma_px`` takes more of the photo (and more of its shading)."""
+    from scipy.ndimage import gaussian_filter
+
+    from relightify.reconstruct.pipeline import blend_texture
+
+    if not (sigma_px > 0 and clip >= 1):
+        raise ValueError(f"albedo detail needs sigma_px > 0 and clip >= 1, got {sigma_px}, {clip}")
+    tex = srgb_to_linear(np.clip(texture_hi, 0.0, 1.0)).astype(np.float64)
+    if shading is not None:
+        tex = tex / np.maximum(shading, 1e-6)
+    alb = np.maximum(srgb_to_linear(np.clip(albedo_hi, 0.0, 1.0)).astype(np.float64), 1e-4)
+    k = known_hi.astype(np.float64)
+
+    def local_sum(x: np.ndarray) -> np.ndarray:
+        return np.stack([gaussian_filter(x[..., c] * k, sigma_px, mode="constant")
+                         for c in range(x.shape[-1])], -1)  # fmt: skip
+
+    # The normalisation G(k) of each local mean cancels in the ratio G(T k) / G(A k).
+    local = np.maximum(local_sum(tex), 1e-8) / np.maximum(local_sum(alb), 1e-8)
+    gain = np.where(known_hi[..., None], np.clip(tex / local / alb, 1.0 / clip, clip), 1.0)
+    return blend_texture(gain, known_hi, np.ones_like(gain), band_px).astype(np.float32)
+
+
+def sh_basis_unscaled(normals: np.ndarray) -> np.ndarray:
+    """(..., 3) unit normals -> (..., 9) the monomials 1, x, y, z, xy, xz, yz, x^2 - y^2,
+    3z^2 - 1: they span the real spherical harmonics of order <= 2, in which the irradiance of
+    any distant light on a Lambertian surface lies to within a few percent (Ramamoorthi and
+    Hanrahan 2001), so a least-squares fit needs no normalisation constants."""
+    x, y, z = normals[..., 0], normals[..., 1], normals[..., 2]
+    one = np.ones_like(x)
+    return np.stack([one, x, y, z, x * y, x * z, y * z, x * x - y * y, 3 * z * z - 1], -1)
+
+
+def sh_shading(
+    texture_hi: np.ndarray, albedo_hi: np.ndarray, normals: np.ndarray, known_hi: np.ndarray
+) -> np.ndarray:
+    """The photo's shading on the fitted geometry: per channel, the order-2 spherical-harmonic
+    light L (9 coefficients) that best explains the observed linear texture as albedo x
+    SH(n) . L (least squares over the observed texels, the albedo the model's, ``albedo_hi``
+    sRGB), evaluated on every texel's unit world-space normal (tex_res, tex_res, 3) ->
+    (tex_res, tex_res, 3) linear shading, at least 5 % of its median where observed. It holds
+    the shading that the normals explain (the side of the nose, the brow ridge, the light's
+    direction), not cast shadows."""
+    tex = srgb_to_linear(np.clip(texture_hi, 0.0, 1.0)).astype(np.float64)
+    alb = srgb_to_linear(np.clip(albedo_hi, 0.0, 1.0)).astype(np.float64)
+    basis = sh_basis_unscaled(normals.astype(np.float64))
+    shading = np.empty(tex.shape, np.float64)
+    for c in range(tex.shape[-1]):
+        design = alb[known_hi, c][:, None] * basis[known_hi]
+        light, *_ = np.linalg.lstsq(design, tex[known_hi, c], rcond=None)
+        shading[..., c] = basis @ light
+    floor = 0.05 * np.median(shading[known_hi], axis=0) if known_hi.any() else 1e-3
+    return np.maximum(shading, np.maximum(floor, 1e-6)).astype(np.float32)
+
+
+def world_normals(tangent_normals: np.ndarray, raster) -> np.ndarray:
+    """(H, W, 3) tangent-space unit normals (OpenGL) -> world space through the frame of a
+    :class:`datagen.uv_raster.UVRaster` of the same size (the mesh's own normal where the
+    raster has no triangle)."""
+    n = (tangent_normals[..., :1] * raster.tangent + tangent_normals[..., 1:2] * raster.bitangent
+         + tangent_normals[..., 2:3] * raster.normal)  # fmt: skip
+    length = np.linalg.norm(n, axis=-1, keepdims=True)
+    return np.where(length > 1e-6, n / np.maximum(length, 1e-6), raster.normal).astype(np.float32)
 
 
 def export_maps(
-    mean, partial_hi, known_hi, region_hi, tex_res: int, res: int, detail: bool = True
-) -> dict:
+    mean, partial_hi, known_hi, region_hi, tex_res: int, res: int,
+    detail_sigma: float | None = DETAIL_SIGMA, detail_clip: float = DETAIL_CLIP,
+    raster=None,
+) -> dict:  # fmt: skip
     """The maps written out, each (tex_res, tex_res, C) in model space [0, 1]: the texture
     blended from the photo and the completion (``pipeline.blend_texture``), the reflectance
-    upsampled (the normals renormalised; with ``detail``, the diffuse albedo times
-    :func:`albedo_detail` where observed); texels outside the face region take the nearest
-    inside one."""
+    upsampled (the normals renormalised; with ``detail_sigma`` (in model texels; None: off),
+    the diffuse albedo times :func:`albedo_detail` where observed, the photo first divided by
+    :func:`sh_shading` on the completed normals when ``raster``, the fitted mesh's
+    :class:`~datagen.uv_raster.UVRaster` at ``tex_res`` in the maps' layout, is given); texels
+    outside the face region take the nearest inside one."""
     from relightify.reconstruct.pipeline import BLEND_BAND, blend_texture, extend_outside, upsample
 
     out = {}
@@ -79,8 +160,15 @@ def export_maps(
         up = upsample(mean[..., a:b], tex_res)
         if name == "texture":
             up = texture = blend_texture(partial_hi, known_hi, up, BLEND_BAND * f)
-        if name == "diffuse_albedo" and detail and f > 1:
-            gain = albedo_detail(texture, known_hi, res, BLEND_BAND * f)
+        if name == "diffuse_albedo" and detail_sigma and f > 1:
+            shading = None
+            if raster is not None:
+                c0, c1 = MAP_CHANNELS["normals"]
+                n = decode_normals(upsample(mean[..., c0:c1], tex_res))
+                n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-6)
+                shading = sh_shading(texture, up, world_normals(n, raster), known_hi)
+            gain = albedo_detail(texture, up, known_hi, detail_sigma * f, BLEND_BAND * f,
+                                 detail_clip, shading)  # fmt: skip
             up = linear_to_srgb(np.clip(srgb_to_linear(np.clip(up, 0, 1)) * gain, 0.0, 1.0))
         if name == "normals":
             n = decode_normals(up)

@@ -22,7 +22,9 @@ complete, so that a folder that exists is always whole). The steps and their mod
 5. export (:mod:`relightify.reconstruct.export`): the texture at ``--tex-res`` is the photo's
    texels where observed and the completion (bilinearly upsampled) where hidden, blended over
    a band of ``BLEND_BAND`` model texels inside the mask edge; the reflectance maps are
-   upsampled from the model's resolution (64 px for the compact model).
+   upsampled from the model's resolution (64 px for the compact model), the diffuse albedo
+   with the photo's detail where observed (``outputs.albedo_detail``, after dividing out the
+   SH shading of the fitted geometry, ``outputs.sh_shading``).
 
 With ``--face-model bfm|flame|lsfm`` (:mod:`relightify.reconstruct.face_models`) the user's
 model is fitted instead of the shipped one, the photo unwrapped in its UV layout and resampled
@@ -44,6 +46,8 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
+
+from relightify.reconstruct.outputs import DETAIL_CLIP, DETAIL_SIGMA
 
 __all__ = [
     "BLEND_BAND",
@@ -86,8 +90,18 @@ class ReconstructConfig:
     """Square size of the exported texture and maps (a multiple of the model's)."""
     albedo_detail: bool = True
     """Multiply the exported diffuse albedo, where the photo sees it, by the photo's detail
-    finer than the model's texels (``outputs.albedo_detail``); the 64 px maps alone lose
-    brows, lips and pores."""
+    (``outputs.albedo_detail``: the texture over a smooth shading estimate); the 64 px maps
+    alone lose brows, lips and pores."""
+    albedo_detail_sigma: float = DETAIL_SIGMA
+    """Scale, in model texels, of the Gaussian over which the shading is taken as smooth: the
+    albedo's detail finer than it comes from the photo, the coarser level from the model."""
+    albedo_detail_clip: float = DETAIL_CLIP
+    """The photo's detail scales the albedo by at most this factor either way."""
+    albedo_delight: bool = True
+    """Before taking its detail, divide the photo by the shading that the fitted geometry and
+    the completed normals explain under a fitted order-2 SH light (``outputs.sh_shading``), so
+    that less of the photo's lighting goes into the albedo (the shipped face model only: a
+    user's model keeps the local ratio alone)."""
     refine: bool = False
     """After the landmark fit, refine pose, shape, SH light and albedo photometrically
     (``relightify.reconstruct.refine``). Off by default: measured (README), it lowers the
@@ -318,8 +332,11 @@ def reconstruct_face(
     mean, std = posterior_stats(maps_k)
     lap("complete")
 
-    final = outputs.export_maps(mean, partial_hi, known_hi, region_hi, cfg.tex_res, res,
-                                cfg.albedo_detail)  # fmt: skip
+    final = outputs.export_maps(
+        mean, partial_hi, known_hi, region_hi, cfg.tex_res, res,
+        cfg.albedo_detail_sigma if cfg.albedo_detail else None, cfg.albedo_detail_clip,
+        raster if cfg.albedo_delight and transfer is None else None,
+    )  # fmt: skip
     observed_share = float(known_hi[region_hi].mean())
     from envmaps import DEFAULT_FOLDER
 
@@ -414,6 +431,11 @@ def check_config(cfg: ReconstructConfig, out: Path) -> None:
         raise ValueError(f"--min-cos must lie in [0, 1), got {cfg.min_cos}")
     if not cfg.refine_tolerance_px >= 0.0:
         raise ValueError(f"--refine-tolerance-px must be at least 0, got {cfg.refine_tolerance_px}")
+    if not (cfg.albedo_detail_sigma > 0 and cfg.albedo_detail_clip >= 1):
+        raise ValueError(
+            "--albedo-detail-sigma must be above 0 and --albedo-detail-clip at "
+            f"least 1, got {cfg.albedo_detail_sigma}, {cfg.albedo_detail_clip}"
+        )
     if cfg.max_fit_side < 64:
         raise ValueError(f"--max-fit-side must be at least 64, got {cfg.max_fit_side}")
     if cfg.threads is not None and cfg.threads < 1:
