@@ -477,3 +477,44 @@ def test_bfm_and_lsfm_files_load_by_flag(tmp_path, shipped, kind) -> None:
     assert setup.record["layout_transfer"]["similarity_scale"] == pytest.approx(1.0, abs=1e-5)
     err = np.abs(m.source_uv - texel_uv(64))[m.valid] * 64
     assert m.valid.mean() > 0.6 and err.max() < 0.01
+
+
+def test_photometric_refinement_runs_on_a_user_model(tmp_path, shipped, flame_files) -> None:
+    """``--refine`` with a user's model: the FLAME-like copy loaded by flag, fitted to
+    landmarks, then refined on a synthetic photo of a known face under a uniform light. The
+    refinement lowers its own photometric residual, keeps the user model's coefficients and
+    does not turn the head away from the true pose."""
+    pytest.importorskip("mitsuba")
+    from datagen.camera import render_camera
+    from datagen.uv_bake import SkinMaps
+    from relightify.reconstruct.face_models import prepare_face_model
+    from relightify.reconstruct.fit import fit_landmarks
+    from relightify.reconstruct.pipeline import ReconstructConfig
+    from relightify.reconstruct.refine import RefineConfig, refine_fit
+    from uvmaps.conventions import camera_encode
+
+    params, mesh, camera = synthetic_face(shipped, SIZE)
+    skin = SkinMaps(np.full((64, 64, 3), 0.35, np.float32), np.full((64, 64, 1), 0.03, np.float32),
+                    np.tile(np.float32([0, 0, 1]), (64, 64, 1)))  # fmt: skip
+    env = np.ones((16, 32, 3), np.float32)
+    env[:8] *= 2.0  # light from above: shading the refinement can fit
+    render = render_camera(mesh, skin, env, camera, spp=8, max_depth=2)
+    image = np.clip(camera_encode(render.image), 0, 1).astype(np.float32)
+    truth = shipped.vertices(params.identity, params.expression)
+    landmarks = _ProjectedLandmarks(truth, camera).detect(image)[0].landmarks
+
+    pkl, obj, lm = flame_files
+    cfg = ReconstructConfig(tex_res=64, face_model="flame", face_model_file=pkl,
+                            face_model_uv_obj=obj, landmark_vertices=lm)  # fmt: skip
+    user = prepare_face_model(cfg).model
+    fit = fit_landmarks(user, landmarks, SIZE, SIZE)
+    result = refine_fit(user, fit, image, landmarks, RefineConfig(iterations=40))
+    assert result.photometric_rms_after < result.photometric_rms_before
+    assert result.refined.identity.shape == (user.n_identity,) == (300,)
+
+    def rotation_error(R) -> float:
+        c = (np.trace(np.asarray(R) @ np.asarray(camera.R).T) - 1.0) / 2.0
+        return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+    before, after = rotation_error(fit.camera.R), rotation_error(result.refined.camera.R)
+    assert after < before + 1.0 and after < 6.0, (before, after)
