@@ -2,7 +2,7 @@
 # The shipped checkpoint's whole chain (checkpoints/compact_default/README.md): its dataset, the
 # autoencoders, the diffusion UNet. Idempotent: each step resumes where it stopped.
 #   bash scripts/train_compact.sh            # DATA=data/compact, runs under out/
-# Timings go to out/<step>.time (GNU time -v) beside each step's own logs.
+# Timings go to out/dataset.time and out/<run folder name>.time (GNU time -v).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
@@ -21,7 +21,7 @@ mkdir -p out
 # 800 subjects x 4 maps rendered at the model's 64 px (the compact preset trains on 64 x 64).
 "${TIME[@]}" -o out/dataset.time "$PY" -m datagen.render_uv --envmaps envmaps/ --out "$DATA" \
     --num-subjects 800 --res 64 --workers 2
-"${TIME[@]}" -o out/autoencoders.time "$PY" -m relightify.train autoencoders --data "$DATA" \
+"${TIME[@]}" -o "out/$(basename "$AE").time" "$PY" -m relightify.train autoencoders --data "$DATA" \
     --out "$AE" --threads "$THREADS" --steps "$AE_STEPS" --mirror-augment 0.5 \
     --keep-best-autoencoders
 "${TIME[@]}" -o "out/$(basename "$LDM").time" "$PY" -m relightify.train diffusion --data "$DATA" \
