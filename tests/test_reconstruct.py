@@ -314,3 +314,17 @@ def test_sh_shading_recovers_a_distant_light_on_the_normals() -> None:
     inner = (slice(4, -4), slice(14, -4))
     ratio = gain[inner] / (albedo[inner] / albedo[known].mean(0))
     assert np.allclose(ratio, ratio.mean((0, 1)), rtol=0.05)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "flag"),
+    [("albedo_detail_sigma", 0.0, "sigma"), ("albedo_detail_clip", 0.5, "clip")],
+)
+def test_bad_albedo_detail_options_are_refused_naming_them(tmp_path, field, value, flag) -> None:
+    from dataclasses import replace
+
+    from relightify.reconstruct.pipeline import ReconstructConfig, check_config
+
+    with pytest.raises(ValueError, match=f"^--albedo-detail-{flag} must"):
+        check_config(replace(ReconstructConfig(), **{field: value}), tmp_path / "out")
+    assert not (tmp_path / "out").exists()

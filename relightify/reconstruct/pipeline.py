@@ -380,6 +380,12 @@ def reconstruct_face(
             "known_fraction_rule": KNOWN_FRACTION,
         },
         "completion": {"algorithm": cfg.algorithm, "samples": cfg.samples, "seed": cfg.seed},
+        "albedo_detail": {
+            "enabled": cfg.albedo_detail,
+            "sigma_model_texels": cfg.albedo_detail_sigma,
+            "clip": cfg.albedo_detail_clip,
+            "sh_delight": bool(cfg.albedo_detail and cfg.albedo_delight and transfer is None),
+        },
         "files": sorted([*files, *renders]),
         "stage_seconds": seconds,
         "warnings": warnings,
@@ -431,11 +437,10 @@ def check_config(cfg: ReconstructConfig, out: Path) -> None:
         raise ValueError(f"--min-cos must lie in [0, 1), got {cfg.min_cos}")
     if not cfg.refine_tolerance_px >= 0.0:
         raise ValueError(f"--refine-tolerance-px must be at least 0, got {cfg.refine_tolerance_px}")
-    if not (cfg.albedo_detail_sigma > 0 and cfg.albedo_detail_clip >= 1):
-        raise ValueError(
-            "--albedo-detail-sigma must be above 0 and --albedo-detail-clip at "
-            f"least 1, got {cfg.albedo_detail_sigma}, {cfg.albedo_detail_clip}"
-        )
+    if not cfg.albedo_detail_sigma > 0:
+        raise ValueError(f"--albedo-detail-sigma must be above 0, got {cfg.albedo_detail_sigma}")
+    if not cfg.albedo_detail_clip >= 1:
+        raise ValueError(f"--albedo-detail-clip must be at least 1, got {cfg.albedo_detail_clip}")
     if cfg.max_fit_side < 64:
         raise ValueError(f"--max-fit-side must be at least 64, got {cfg.max_fit_side}")
     if cfg.threads is not None and cfg.threads < 1:
