@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from relightify.reconstruct.outputs import sh_basis
 from uvmaps.conventions import (
     MAP_CHANNELS,
     encode_normals,
@@ -238,17 +239,6 @@ def run_method(name: str, batch: Batch, context: Context, seed: int = 0) -> Meth
 # ----------------------------------------------------------------------------- reflectance
 
 
-def _sh_basis(n: np.ndarray) -> np.ndarray:
-    """The 9 real spherical harmonics of bands 0-2 at unit normals (..., 3) (Ramamoorthi and
-    Hanrahan 2001, "An efficient representation for irradiance environment maps", Eq. 3)."""
-    x, y, z = n[..., 0], n[..., 1], n[..., 2]
-    return np.stack([
-        0.282095 * np.ones_like(x), 0.488603 * y, 0.488603 * z, 0.488603 * x,
-        1.092548 * x * y, 1.092548 * y * z, 0.315392 * (3 * z * z - 1), 1.092548 * x * z,
-        0.546274 * (x * x - y * y),
-    ], -1)  # fmt: skip
-
-
 def delight(partial: np.ndarray, known: np.ndarray, normals: np.ndarray, face_mask: np.ndarray,
             mean_albedo: np.ndarray, layout_mask: np.ndarray) -> np.ndarray:  # fmt: skip
     """Classical delighting of one partial texture -> diffuse albedo (res, res, 3) sRGB.
@@ -263,7 +253,7 @@ def delight(partial: np.ndarray, known: np.ndarray, normals: np.ndarray, face_ma
     linear = srgb_to_linear(partial)
     if obs.sum() < 9:
         return mean_albedo.copy()
-    basis = _sh_basis(normals)
+    basis = sh_basis(normals)
     coef, *_ = np.linalg.lstsq(basis[obs], linear[obs], rcond=None)
     shading = np.maximum(basis @ coef, 1e-3)
     albedo = linear / shading

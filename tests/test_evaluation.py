@@ -163,6 +163,7 @@ def test_mean_texture_is_scaled_to_the_observed_colour() -> None:
 
 
 def test_delighting_recovers_a_lambertian_albedo_under_sh_light() -> None:
+    from relightify.reconstruct.outputs import sh_basis
     from uvmaps.conventions import linear_to_srgb
 
     res = 16
@@ -173,7 +174,7 @@ def test_delighting_recovers_a_lambertian_albedo_under_sh_light() -> None:
     coef = np.array([[0.9, 0.8, 0.7], [0.2, 0.1, 0.1], [0.3, 0.3, 0.2], [0.1, 0.0, -0.1],
                      [0.0, 0.0, 0.0], [0.05, 0.0, 0.0], [-0.1, -0.1, 0.0], [0.0, 0.05, 0.0],
                      [0.02, 0.0, 0.0]])  # fmt: skip
-    shading = M._sh_basis(normals) @ coef
+    shading = sh_basis(normals) @ coef
     albedo = np.array([0.5, 0.35, 0.3])
     partial = linear_to_srgb(albedo * shading)
     known = np.zeros((res, res), bool)

@@ -289,7 +289,7 @@ def test_albedo_detail_takes_the_photos_detail_and_not_its_shading() -> None:
 
 
 def test_sh_shading_recovers_a_distant_light_on_the_normals() -> None:
-    from relightify.reconstruct.outputs import albedo_detail, sh_basis_unscaled, sh_shading
+    from relightify.reconstruct.outputs import albedo_detail, sh_basis, sh_shading
     from uvmaps.conventions import linear_to_srgb
 
     n = 48
@@ -300,7 +300,7 @@ def test_sh_shading_recovers_a_distant_light_on_the_normals() -> None:
     normals = np.stack([xx, yy, z], -1)
     normals /= np.linalg.norm(normals, axis=-1, keepdims=True)
     light = np.array([0.6, 0.2, 0.25, 0.3, 0.05, -0.04, 0.03, 0.02, 0.01])[:, None] * [1, 0.9, 0.8]
-    shading = sh_basis_unscaled(normals) @ light
+    shading = sh_basis(normals) @ light
     albedo = rng.uniform(0.2, 0.6, (n, n, 3))
     photo = linear_to_srgb(albedo * shading)
     known = np.ones((n, n), bool)

@@ -25,6 +25,7 @@ __all__ = [
     "draw_points",
     "export_maps",
     "relit_render",
+    "sh_basis",
     "sh_shading",
     "world_normals",
     "write_renders",
@@ -97,14 +98,18 @@ def albedo_detail(
     return blend_texture(gain, known_hi, np.ones_like(gain), band_px).astype(np.float32)
 
 
-def sh_basis_unscaled(normals: np.ndarray) -> np.ndarray:
-    """(..., 3) unit normals -> (..., 9) the monomials 1, x, y, z, xy, xz, yz, x^2 - y^2,
-    3z^2 - 1: they span the real spherical harmonics of order <= 2, in which the irradiance of
-    any distant light on a Lambertian surface lies to within a few percent (Ramamoorthi and
-    Hanrahan 2001), so a least-squares fit needs no normalisation constants."""
+def sh_basis(normals: np.ndarray) -> np.ndarray:
+    """The 9 real spherical harmonics of bands 0-2 at unit normals (..., 3) -> (..., 9)
+    (Ramamoorthi and Hanrahan 2001, "An efficient representation for irradiance environment
+    maps", Eq. 3); the irradiance of any distant light on a Lambertian surface lies in their
+    span to within a few percent. NumPy; ``relightify.reconstruct.refine.sh_basis`` is the same
+    basis in torch, for autograd."""
     x, y, z = normals[..., 0], normals[..., 1], normals[..., 2]
-    one = np.ones_like(x)
-    return np.stack([one, x, y, z, x * y, x * z, y * z, x * x - y * y, 3 * z * z - 1], -1)
+    return np.stack([
+        0.282095 * np.ones_like(x), 0.488603 * y, 0.488603 * z, 0.488603 * x,
+        1.092548 * x * y, 1.092548 * y * z, 0.315392 * (3 * z * z - 1), 1.092548 * x * z,
+        0.546274 * (x * x - y * y),
+    ], -1)  # fmt: skip
 
 
 def sh_shading(
@@ -119,7 +124,7 @@ def sh_shading(
     direction), not cast shadows."""
     tex = srgb_to_linear(np.clip(texture_hi, 0.0, 1.0)).astype(np.float64)
     alb = srgb_to_linear(np.clip(albedo_hi, 0.0, 1.0)).astype(np.float64)
-    basis = sh_basis_unscaled(normals.astype(np.float64))
+    basis = sh_basis(normals.astype(np.float64))
     shading = np.empty(tex.shape, np.float64)
     for c in range(tex.shape[-1]):
         design = alb[known_hi, c][:, None] * basis[known_hi]
@@ -156,23 +161,20 @@ def export_maps(
     out = {}
     f = tex_res // res
     texture = None
+    a, b = MAP_CHANNELS["normals"]
+    normals = decode_normals(upsample(mean[..., a:b], tex_res))  # unit: the export and the SH
+    normals = normals / np.maximum(np.linalg.norm(normals, axis=-1, keepdims=True), 1e-6)
     for name, (a, b) in MAP_CHANNELS.items():
-        up = upsample(mean[..., a:b], tex_res)
+        up = encode_normals(normals) if name == "normals" else upsample(mean[..., a:b], tex_res)
         if name == "texture":
             up = texture = blend_texture(partial_hi, known_hi, up, BLEND_BAND * f)
         if name == "diffuse_albedo" and detail_sigma and f > 1:
             shading = None
             if raster is not None:
-                c0, c1 = MAP_CHANNELS["normals"]
-                n = decode_normals(upsample(mean[..., c0:c1], tex_res))
-                n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-6)
-                shading = sh_shading(texture, up, world_normals(n, raster), known_hi)
+                shading = sh_shading(texture, up, world_normals(normals, raster), known_hi)
             gain = albedo_detail(texture, up, known_hi, detail_sigma * f, BLEND_BAND * f,
                                  detail_clip, shading)  # fmt: skip
             up = linear_to_srgb(np.clip(srgb_to_linear(np.clip(up, 0, 1)) * gain, 0.0, 1.0))
-        if name == "normals":
-            n = decode_normals(up)
-            up = encode_normals(n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-6))
         out[name] = extend_outside(np.clip(up, 0.0, 1.0).astype(np.float32), region_hi)
     return out
 
