@@ -332,10 +332,11 @@ def reconstruct_face(
     mean, std = posterior_stats(maps_k)
     lap("complete")
 
+    delight = cfg.albedo_detail and cfg.albedo_delight and transfer is None
     final = outputs.export_maps(
         mean, partial_hi, known_hi, region_hi, cfg.tex_res, res,
         cfg.albedo_detail_sigma if cfg.albedo_detail else None, cfg.albedo_detail_clip,
-        raster if cfg.albedo_delight and transfer is None else None,
+        raster if delight else None,
     )  # fmt: skip
     observed_share = float(known_hi[region_hi].mean())
     from envmaps import DEFAULT_FOLDER
@@ -384,7 +385,7 @@ def reconstruct_face(
             "enabled": cfg.albedo_detail,
             "sigma_model_texels": cfg.albedo_detail_sigma,
             "clip": cfg.albedo_detail_clip,
-            "sh_delight": bool(cfg.albedo_detail and cfg.albedo_delight and transfer is None),
+            "sh_delight": delight,
         },
         "files": sorted([*files, *renders]),
         "stage_seconds": seconds,
