@@ -11,6 +11,12 @@ AE=${AE:-out/compact_ae_v3}
 LDM=${LDM:-out/compact_ldm_v3}
 THREADS=${THREADS:-2}
 AE_STEPS=${AE_STEPS:-1500}
+# Checkpoints (validation, latent statistics, the model files, a restart point): the autoencoder
+# stage's checkpoint encodes the whole training split for its latent statistics (about a minute
+# here), so the chain checkpoints at half-way and the end of that stage, every 500 steps of the
+# diffusion stage. Neither changes the weights (each step's draws are seeded by (seed, step)).
+AE_CHECKPOINT_EVERY=${AE_CHECKPOINT_EVERY:-750}
+LDM_CHECKPOINT_EVERY=${LDM_CHECKPOINT_EVERY:-500}
 DIFFUSION_STEPS=${DIFFUSION_STEPS:-}   # empty: the preset's 2,000 (make train-compact-long: 6,000)
 STEPS_FLAG=()
 [ -n "$DIFFUSION_STEPS" ] && STEPS_FLAG=(--steps "$DIFFUSION_STEPS")
@@ -23,7 +29,8 @@ mkdir -p out
     --num-subjects 800 --res 64 --workers 2
 "${TIME[@]}" -o "out/$(basename "$AE").time" "$PY" -m relightify.train autoencoders --data "$DATA" \
     --out "$AE" --threads "$THREADS" --steps "$AE_STEPS" --mirror-augment 0.5 \
-    --keep-best-autoencoders
+    --keep-best-autoencoders --checkpoint-every "$AE_CHECKPOINT_EVERY"
 "${TIME[@]}" -o "out/$(basename "$LDM").time" "$PY" -m relightify.train diffusion --data "$DATA" \
-    --autoencoders "$AE" --out "$LDM" --threads "$THREADS" --mirror-augment 0.5 "${STEPS_FLAG[@]}"
+    --autoencoders "$AE" --out "$LDM" --threads "$THREADS" --mirror-augment 0.5 \
+    --checkpoint-every "$LDM_CHECKPOINT_EVERY" "${STEPS_FLAG[@]}"
 echo "train_compact: done; the candidate checkpoint is $LDM/model_best.safetensors"
