@@ -70,7 +70,8 @@ class IdentityConfig:
     quick: bool = False
     """Reconstruct the two sample photos (astronaut, Grace Hopper) with cheap settings."""
     checkpoint: Path | None = None
-    """Checkpoint of the reconstructions made here (default: the shipped one)."""
+    """Checkpoint of the reconstructions made here (default:
+    ``relightify.model.DEFAULT_CHECKPOINT``)."""
     jitter: int = 0
     """dlib's num_jitters per descriptor (0: the plain descriptor)."""
     threads: int = 1

@@ -67,7 +67,7 @@ class PriorChecksConfig:
     data: Path = Path("data/default")
     """Dataset folder (``datagen.render_uv``): train and test splits of ``packed/``."""
     checkpoint: Path | None = None
-    """A ``model.safetensors``; default: the shipped compact checkpoint."""
+    """A ``model.safetensors``; default: ``relightify.model.DEFAULT_CHECKPOINT``."""
     out: Path = Path("results/prior_checks")
     prior_samples: int = 64
     """Unconditional samples of the prior for the spread."""
@@ -96,6 +96,15 @@ class PriorChecksConfig:
 
 
 # ----------------------------------------------------------------------------- the measures
+
+
+def _repo_relative(path: Path) -> Path:
+    """``path`` relative to the repository root when it lies under it (the default checkpoint)."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        return path.resolve().relative_to(root)
+    except ValueError:
+        return path
 
 
 def face_mean_colours(maps: np.ndarray, face: np.ndarray) -> np.ndarray:
@@ -435,9 +444,11 @@ def run(cfg: PriorChecksConfig) -> Path:
     bar.close()
 
     cfg.out.mkdir(parents=True, exist_ok=True)
-    checkpoint = Path(cfg.checkpoint) if cfg.checkpoint else None
+    from relightify.model import DEFAULT_CHECKPOINT
+
+    checkpoint = Path(cfg.checkpoint) if cfg.checkpoint else _repo_relative(DEFAULT_CHECKPOINT)
     preamble = (
-        f"Checkpoint `{checkpoint or 'checkpoints/compact_default/model.safetensors'}` on "
+        f"Checkpoint `{checkpoint}` on "
         f"`{cfg.data}` (manifest sha256 {manifest_sha256(cfg.data)[:16]}), seed {cfg.seed}.\n"
     )
     tables = [*_spread_tables(s, cfg), _seam_table(rows, cfg, DEFAULT_ALGORITHM)]

@@ -58,7 +58,7 @@ class RelitConfig:
     data: Path = Path("data/compact")
     """Dataset folder of the checkpoint's training (its test split is rendered)."""
     checkpoint: Path | None = None
-    """A ``model.safetensors``; default: the shipped compact checkpoint."""
+    """A ``model.safetensors``; default: ``relightify.model.DEFAULT_CHECKPOINT``."""
     out: Path | None = None
     """Output folder; default ``results/relit``."""
     cache: Path = Path("results/cache")

@@ -59,7 +59,7 @@ class EvalConfig:
     subjects and maps were never seen in training (``make dataset-compact`` builds the
     shipped checkpoint's)."""
     checkpoint: Path | None = None
-    """A ``model.safetensors``; default: the shipped compact checkpoint."""
+    """A ``model.safetensors``; default: ``relightify.model.DEFAULT_CHECKPOINT``."""
     out: Path | None = None
     """Output folder; default ``results/<command>``."""
     cache: Path = Path("results/cache")

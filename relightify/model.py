@@ -57,8 +57,12 @@ __all__ = [
 ]
 
 DEFAULT_CHECKPOINT = (
-    Path(__file__).resolve().parents[1] / "checkpoints" / "compact_default" / "model.safetensors"
+    Path(__file__).resolve().parents[1] / "checkpoints" / "compact_long" / "model.safetensors"
 )
+"""The checkpoint every command loads unless told otherwise: ``compact_long`` (the compact
+preset's autoencoders and a 6,000-step diffusion stage): ahead of the 60-minute preset's
+``checkpoints/compact_default`` on the test protocol's hidden texture at every yaw and on its
+one-draw reflectance (README, "A longer diffusion stage")."""
 AUTOENCODERS_FORMAT = "relightify-autoencoders"
 MODEL_FORMAT = "relightify-latent-model"
 FORMAT_VERSION = 1

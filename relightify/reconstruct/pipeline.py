@@ -79,7 +79,8 @@ class ReconstructConfig:
     """Options of ``python -m relightify.reconstruct`` (each photo, each face)."""
 
     checkpoint: Path | None = None
-    """Model checkpoint (default: the shipped ``checkpoints/compact_default``)."""
+    """Model checkpoint (default: ``relightify.model.DEFAULT_CHECKPOINT``, the shipped
+    ``checkpoints/compact_long``)."""
     algorithm: str = "mcg_ddim"  # = relightify.complete.DEFAULT_ALGORITHM (a test checks)
     """Completion sampler (every one of ``relightify.inpaint``; ``repaint`` runs at 100 levels,
     ``relightify.complete.RECOMMENDED``)."""
