@@ -29,7 +29,8 @@ import numpy as np
 SETTINGS = [("off", None, 2.0, False), ("0.5", 0.5, 2.0, False), ("2", 2.0, 2.0, False),
             ("4", 4.0, 2.0, False), ("2, clip 4", 2.0, 4.0, False),
             ("0.5, SH", 0.5, 2.0, True), ("2, SH", 2.0, 2.0, True), ("4, SH", 4.0, 2.0, True),
-            ("2, clip 4, SH", 2.0, 4.0, True), ("4, clip 4, SH", 4.0, 4.0, True)]  # fmt: skip
+            ("2, clip 4, SH", 2.0, 4.0, True), ("4, clip 4, SH", 4.0, 4.0, True),
+            ("8, clip 4, SH", 8.0, 4.0, True), ("8, clip 8, SH", 8.0, 8.0, True)]  # fmt: skip
 """(label, sigma in model texels or None for no detail, clip, the SH shading divided out)."""
 CASES = [(seed, yaw, env) for seed in (3, 5) for yaw in (0, 30)
          for env in ("overcast_01", "interior_warm_01")]  # fmt: skip
@@ -81,7 +82,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("results/albedo_detail"))
     parser.add_argument("--work", type=Path, default=Path("out/albedo_detail"))
-    parser.add_argument("--photos", type=Path, nargs="+", required=True,
+    parser.add_argument("--photos", type=Path, nargs="+", action="extend", required=True,
                         help="the real photos (astronaut, grace_hopper)")  # fmt: skip
     parser.add_argument("--checkpoint", type=Path, default=None)
     parser.add_argument("--threads", type=int, default=2)

@@ -18,7 +18,7 @@ identity distance to the photo is measured (``datagen.face_detect.FaceEmbedder``
     .venv/bin/python -m results.relit_identity.diagnose --reconstructions DIR [DIR ...] \\
         --out results/relit_identity
 
-Writes ``diagnose.csv`` and ``diagnose.md``."""
+Writes ``diagnose.csv``, ``table.md`` and ``config.json`` (the command)."""
 
 from __future__ import annotations
 
@@ -110,7 +110,11 @@ def main() -> None:
         writer.writerows(rows)
     lines = ["| " + " | ".join(fields) + " |", "|" + "---|" * len(fields)]
     lines += ["| " + " | ".join(str(r[k]) for k in fields) + " |" for r in rows]
-    (args.out / "diagnose.md").write_text(
+    command = "python -m results.relit_identity.diagnose --reconstructions " + " ".join(
+        str(f) for f in args.reconstructions
+    )
+    (args.out / "config.json").write_text(json.dumps({"command": command}, indent=1) + "\n")
+    (args.out / "table.md").write_text(
         "# The relit render's identity distance, one change at a time\n\n"
         f"`{defaults.relight_envmap}`, {defaults.render_spp} spp, dlib L2 to the photo "
         "(under 0.6: the same person).\n\n" + "\n".join(lines) + "\n"
