@@ -16,7 +16,7 @@ demo: $(STAMP)
 	$(PY) -m datagen.render_uv --envmaps envmaps/ --out data/default
 	$(PY) -m datagen.preview data/default
 
-# The shipped checkpoint's dataset (800 subjects x 4 maps at 64 px; the evaluation's default
+# The shipped checkpoints' dataset (800 subjects x 4 maps at 64 px; the evaluation's default
 # --data), and its whole training chain (scripts/train_compact.sh; checkpoints/compact_default).
 dataset-compact: $(STAMP)
 	$(PY) -m datagen.render_uv --envmaps envmaps/ --out data/compact --num-subjects 800 --res 64 --workers 2
