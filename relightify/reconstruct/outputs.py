@@ -26,6 +26,7 @@ __all__ = [
     "export_maps",
     "relit_render",
     "sh_basis",
+    "sh_light",
     "sh_shading",
     "world_normals",
     "write_renders",
@@ -112,6 +113,19 @@ def sh_basis(normals: np.ndarray) -> np.ndarray:
     ], -1)  # fmt: skip
 
 
+def sh_light(
+    texture_hi: np.ndarray, albedo_hi: np.ndarray, basis: np.ndarray, known_hi: np.ndarray
+) -> np.ndarray:
+    """The order-2 SH light (9, C), per channel, that best explains the observed linear
+    texture as albedo x basis . L (least squares over ``known_hi``; texture and albedo sRGB in
+    [0, 1], ``basis`` the :func:`sh_basis` (..., 9) of each texel's unit normal)."""
+    tex = srgb_to_linear(np.clip(texture_hi, 0.0, 1.0)).astype(np.float64)
+    alb = srgb_to_linear(np.clip(albedo_hi, 0.0, 1.0)).astype(np.float64)
+    return np.stack([np.linalg.lstsq(alb[known_hi, c][:, None] * basis[known_hi],
+                                     tex[known_hi, c], rcond=None)[0]
+                     for c in range(tex.shape[-1])], -1)  # fmt: skip
+
+
 def sh_shading(
     texture_hi: np.ndarray, albedo_hi: np.ndarray, normals: np.ndarray, known_hi: np.ndarray
 ) -> np.ndarray:
@@ -122,14 +136,8 @@ def sh_shading(
     (tex_res, tex_res, 3) linear shading, at least 5 % of its median where observed. It holds
     the shading that the normals explain (the side of the nose, the brow ridge, the light's
     direction), not cast shadows."""
-    tex = srgb_to_linear(np.clip(texture_hi, 0.0, 1.0)).astype(np.float64)
-    alb = srgb_to_linear(np.clip(albedo_hi, 0.0, 1.0)).astype(np.float64)
     basis = sh_basis(normals.astype(np.float64))
-    shading = np.empty(tex.shape, np.float64)
-    for c in range(tex.shape[-1]):
-        design = alb[known_hi, c][:, None] * basis[known_hi]
-        light, *_ = np.linalg.lstsq(design, tex[known_hi, c], rcond=None)
-        shading[..., c] = basis @ light
+    shading = basis @ sh_light(texture_hi, albedo_hi, basis, known_hi)
     floor = 0.05 * np.median(shading[known_hi], axis=0) if known_hi.any() else 1e-3
     return np.maximum(shading, np.maximum(floor, 1e-6)).astype(np.float32)
 

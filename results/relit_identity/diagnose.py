@@ -57,6 +57,26 @@ def load_reconstruction(folder: Path):
     return fit, camera, mesh, maps, photo
 
 
+def identity_distance(embedder, image: np.ndarray, reference: np.ndarray) -> float:
+    """dlib's L2 distance of ``image`` ((H, W, 3) in [0, 1]) to the ``reference`` descriptor;
+    NaN where no face is found."""
+    d = embedder.embed((np.clip(image, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8))
+    return math.nan if d is None else float(np.linalg.norm(d - reference))
+
+
+def write_rows(rows: list[dict], csv_path: Path) -> list[str]:
+    """``rows`` to ``csv_path`` (the union of their keys, in order; empty where a row has
+    none) -> the same as Markdown table lines."""
+    fields = list(dict.fromkeys(k for r in rows for k in r))
+    csv_path.parent.mkdir(parents=True, exist_ok=True)
+    with open(csv_path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fields, restval="")
+        writer.writeheader()
+        writer.writerows(rows)
+    lines = ["| " + " | ".join(fields) + " |", "|" + "---|" * len(fields)]
+    return lines + ["| " + " | ".join(str(r.get(k, "")) for k in fields) + " |" for r in rows]
+
+
 def variant_maps(maps: dict, variant: str) -> dict:
     """The exported maps with ``variant``'s change."""
     out = dict(maps)
@@ -83,33 +103,23 @@ def main() -> None:
     defaults = ReconstructConfig()
     embedder = FaceEmbedder()
 
-    def distance(image: np.ndarray, reference: np.ndarray) -> float:
-        d = embedder.embed((np.clip(image, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8))
-        return math.nan if d is None else float(np.linalg.norm(d - reference))
-
     rows = []
     for folder in args.reconstructions:
         _, camera, mesh, maps, photo = load_reconstruction(folder)
         reference = embedder.embed((photo * 255.0 + 0.5).astype(np.uint8))
         if reference is None:
             raise SystemExit(f"{folder}: dlib finds no face in the photo")
-        written = distance(read_rgb(folder / "render_relit.png") / 255.0, reference)
+        written = identity_distance(embedder, read_rgb(folder / "render_relit.png") / 255.0,
+                                    reference)  # fmt: skip
         row = {"reconstruction": folder.name, "render_relit.png": round(written, 3)}
         for variant in VARIANTS:
             image = relit_render(mesh, variant_maps(maps, variant), camera,
                                  defaults.relight_envmap, defaults.render_spp, photo)  # fmt: skip
-            row[variant] = round(distance(image, reference), 3)
+            row[variant] = round(identity_distance(embedder, image, reference), 3)
             print(folder.name, variant, row[variant], flush=True)
         rows.append(row)
 
-    args.out.mkdir(parents=True, exist_ok=True)
-    fields = list(rows[0])
-    with open(args.out / "diagnose.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fields)
-        writer.writeheader()
-        writer.writerows(rows)
-    lines = ["| " + " | ".join(fields) + " |", "|" + "---|" * len(fields)]
-    lines += ["| " + " | ".join(str(r[k]) for k in fields) + " |" for r in rows]
+    lines = write_rows(rows, args.out / "diagnose.csv")
     command = "python -m results.relit_identity.diagnose --reconstructions " + " ".join(
         str(f) for f in args.reconstructions
     )

@@ -31,8 +31,6 @@ Writes ``sfs_probe.csv`` and ``sfs_probe.md``."""
 from __future__ import annotations
 
 import argparse
-import csv
-import math
 from pathlib import Path
 
 import numpy as np
@@ -47,15 +45,13 @@ def shading_normals(
     import torch
     from scipy.ndimage import gaussian_filter
 
-    from relightify.reconstruct.outputs import sh_basis
+    from relightify.reconstruct.outputs import sh_basis, sh_light
     from relightify.reconstruct.refine import sh_basis as sh_basis_torch
     from uvmaps.conventions import srgb_to_linear
 
     tex = srgb_to_linear(np.clip(texture, 0, 1)).astype(np.float64)
     alb = srgb_to_linear(np.clip(albedo, 0, 1)).astype(np.float64)
-    basis = sh_basis(normals_world.astype(np.float64))
-    light = np.stack([np.linalg.lstsq(alb[known, c][:, None] * basis[known], tex[known, c],
-                                      rcond=None)[0] for c in range(3)], -1)  # fmt: skip
+    light = sh_light(texture, albedo, sh_basis(normals_world.astype(np.float64)), known)
 
     def blur(x: np.ndarray) -> torch.Tensor:
         return torch.tensor(np.stack([gaussian_filter(x[..., c], band) for c in range(3)], -1))
@@ -101,7 +97,7 @@ def main() -> None:
     from datagen.uv_raster import rasterize_uv
     from relightify.reconstruct.outputs import relit_render, world_normals
     from relightify.reconstruct.pipeline import ReconstructConfig
-    from results.relit_identity.diagnose import load_reconstruction
+    from results.relit_identity.diagnose import identity_distance, load_reconstruction, write_rows
     from uvmaps.conventions import decode_normals, encode_normals
     from uvmaps.image_io import read_png
 
@@ -113,10 +109,6 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("results/relit_identity"))
     args = parser.parse_args()
     defaults, embedder = ReconstructConfig(), FaceEmbedder()
-
-    def distance(image: np.ndarray, reference: np.ndarray) -> float:
-        d = embedder.embed((np.clip(image, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8))
-        return math.nan if d is None else float(np.linalg.norm(d - reference))
 
     rows = []
     for folder in args.reconstructions:
@@ -135,7 +127,7 @@ def main() -> None:
                                 defaults.relight_envmap, defaults.render_spp, photo)  # fmt: skip
 
         truth = true_normals(folder.name, tangent.shape[0])
-        base = distance(render(maps["normals"]), reference)
+        base = identity_distance(embedder, render(maps["normals"]), reference)
         for prior in args.prior:
             n = shading_normals(maps["texture"], maps["diffuse_albedo"], n0, known, prior,
                                 args.smooth, args.band)  # fmt: skip
@@ -144,7 +136,8 @@ def main() -> None:
                               (n * raster.normal).sum(-1)], -1)  # fmt: skip
             frame = np.where(raster.covered[..., None], frame, tangent)
             frame /= np.linalg.norm(frame, axis=-1, keepdims=True)
-            probe = distance(render(encode_normals(frame).astype(np.float32)), reference)
+            probe = identity_distance(embedder, render(encode_normals(frame).astype(np.float32)),
+                                      reference)  # fmt: skip
             to_truth = {}
             if truth is not None:
                 for key, m in (("exported", tangent), ("shading", frame)):
@@ -160,14 +153,7 @@ def main() -> None:
             rows.append(row)
             print(row, flush=True)
 
-    args.out.mkdir(parents=True, exist_ok=True)
-    fields = list(dict.fromkeys(k for r in rows for k in r))
-    with open(args.out / "sfs_probe.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fields, restval="")
-        writer.writeheader()
-        writer.writerows(rows)
-    lines = ["| " + " | ".join(fields) + " |", "|" + "---|" * len(fields)]
-    lines += ["| " + " | ".join(str(r.get(k, "")) for k in fields) + " |" for r in rows]
+    lines = write_rows(rows, args.out / "sfs_probe.csv")
     command = "python -m results.relit_identity.sfs_probe --reconstructions " + " ".join(
         map(str, args.reconstructions)
     ) + " --prior " + " ".join(map(str, args.prior))  # fmt: skip
