@@ -150,10 +150,18 @@ class Row:
 _FIRST_PARAMS = {
     "score_sde": {"num_steps": None},
     "repaint": {"num_steps": None, "jump_length": 10, "jump_n_sample": 10},
-    "mcg": {"num_steps": None, "step_size": 0.5, "norm": "l2"},
-    "mcg_ddim": {"num_steps": 200, "eta": 0.0, "step_size": 0.5, "norm": "l2"},
+    "mcg": {"num_steps": None, "step_size": 0.5, "norm": "l2", "reflectance_step": 1.0},
+    "mcg_ddim": {
+        "num_steps": 200,
+        "eta": 0.0,
+        "step_size": 0.5,
+        "norm": "l2",
+        "reflectance_step": 1.0,
+    },
 }
-"""Each sampler's resolved ``Params`` in the evaluation before they entered the cache key."""
+"""Each sampler's resolved ``Params`` in the evaluation before they entered the cache key. A
+field added since enters with the value that reproduces the earlier sampler exactly
+(``reflectance_step`` 1.0: the step not scaled), so those completions stay valid."""
 _FIRST_QUICK_STEPS = {"score_sde": 20, "repaint": 10, "mcg": 20, "mcg_ddim": 10}
 
 

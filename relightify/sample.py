@@ -77,6 +77,9 @@ class SampleConfig:
     algorithm's."""
     norm: Literal["l2", "squared"] = "l2"
     """MCG's loss: l2 = ||r|| (official MCG code), squared = ||r||^2 (Eq. 9d)."""
+    reflectance_step: float | None = None
+    """MCG's step on the reflectance channels, as a multiple of alpha (1: Eq. 9 as written);
+    default: the algorithm's (``relightify.complete.RECOMMENDED``)."""
     eta: float = 0.0
     """DDIM's eta (ddim, mcg_ddim)."""
     jump_length: int = 10
@@ -101,6 +104,7 @@ def _params(cfg: SampleConfig, name: str):
         num_steps=cfg.steps,
         step_size=cfg.step_size,
         norm=cfg.norm,
+        reflectance_step=cfg.reflectance_step,
         eta=cfg.eta,
         jump_length=cfg.jump_length,
         jump_n_sample=cfg.jump_n_sample,

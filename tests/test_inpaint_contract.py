@@ -168,6 +168,36 @@ def test_mcg_moves_towards_the_known_texture(norm: str, denoiser) -> None:
     assert mean_residual(0.05 if norm == "squared" else 0.5) < mean_residual(0.0)
 
 
+@pytest.mark.parametrize("name", ["mcg", "mcg_ddim"])
+def test_reflectance_step_scales_only_the_unobserved_channels(name: str, denoiser) -> None:
+    """One step: with reflectance_step 0 the channels a sample observes nowhere move by the
+    reverse step alone (as with alpha 0), the observed ones by the full MCG step (as with
+    reflectance_step 1); the step is linear in it; and "observed" is per sample (here
+    sample 1 also observes channels 3-5)."""
+    known = texture_constraint().known
+    spatial = torch.zeros(SHAPE)
+    spatial[..., :2] = 1.0
+    spatial[:, 6:] = 0.0
+    spatial[0, 3:] = 0.0
+    c = Constraint(known * spatial, spatial)
+    one = {"num_steps": 1}
+
+    def step(**over) -> torch.Tensor:
+        return run(name, denoiser, c, **one, step_size=0.7, **over)
+
+    full, none = step(reflectance_step=1.0), step(reflectance_step=0.0)
+    half = step(reflectance_step=0.5)
+    plain = run(name, denoiser, c, **one, step_size=0.0)
+    assert torch.equal(full, step())  # 1 is the sampler as it was
+    for b, first_unobserved in ((0, 3), (1, 6)):
+        assert torch.allclose(none[b, first_unobserved:], plain[b, first_unobserved:], atol=1e-6)
+        assert torch.allclose(none[b, :first_unobserved], full[b, :first_unobserved], atol=1e-6)
+        assert not torch.allclose(full[b, first_unobserved:], plain[b, first_unobserved:])
+    assert torch.allclose(half, (full + none) / 2, atol=1e-5)
+    with pytest.raises(ValueError, match="reflectance_step"):
+        algorithm(name).Params(reflectance_step=-1.0)
+
+
 def test_mcg_reports_its_effective_step(denoiser) -> None:
     seen: list[dict] = []
     run("mcg", denoiser, texture_constraint(), step_size=0.3, norm="l2", callback=seen.append)

@@ -82,11 +82,13 @@ class LevelParams:
         return self.num_steps or schedule.num_steps
 
 
-def check_gradient_params(step_size: float, norm: str) -> None:
+def check_gradient_params(step_size: float, norm: str, reflectance_step: float = 1.0) -> None:
     if norm not in ("l2", "squared"):
         raise ValueError(f"norm must be 'l2' or 'squared', got {norm!r}")
     if not step_size >= 0:
         raise ValueError(f"step_size must be >= 0, got {step_size}")
+    if not reflectance_step >= 0:
+        raise ValueError(f"reflectance_step must be >= 0, got {reflectance_step}")
 
 
 def check_eta(eta: float) -> None:
@@ -251,15 +253,30 @@ def mcg_step(
     step_size: float,
     norm: Norm,
     generator: torch.Generator,
+    reflectance_step: float = 1.0,
 ) -> tuple[torch.Tensor, Prediction, dict]:
     """One MCG step z_t -> z_s, Eq. 9a-9f, and the figures to report (residual and effective
     alpha). The last line is Eq. 9e and 9f at once: (1 - M) covers the unknown texture and
-    every unobserved channel (the reflectance maps)."""
+    every unobserved channel (the reflectance maps). ``reflectance_step`` multiplies the
+    step on the channels the constraint observes nowhere (Eq. 9f; 1 is the paper's, 0 leaves
+    them to the reverse step alone, as Score-SDE and RePaint do)."""
     pred = predict_with_gradient(denoiser, z_t, t, constraint, norm)  # Eq. 9c, 9d
     z_unknown = reverse(z_t, t, s, pred)  # Eq. 9a
-    z_s = paste_known(schedule, z_unknown - step_size * pred.grad, s, constraint, generator)
+    grad = pred.grad
+    if reflectance_step != 1.0:
+        grad = grad * channel_step(constraint, grad, reflectance_step)
+    z_s = paste_known(schedule, z_unknown - step_size * grad, s, constraint, generator)
     info = {"residual": pred.residual, "step_size": effective_step(pred, step_size, norm)}
     return z_s, pred, info
+
+
+def channel_step(constraint: Constraint, z: torch.Tensor, reflectance_step: float) -> torch.Tensor:
+    """(B|1, C, 1, ...) multiplier of the MCG step: 1 on a channel the constraint observes
+    anywhere (per sample), ``reflectance_step`` on one it observes nowhere."""
+    m = constraint.known_mask
+    observed = m.reshape(m.shape[0], m.shape[1], -1).amax(-1) > 0
+    scale = torch.where(observed, 1.0, reflectance_step).to(z.dtype)
+    return scale.reshape(*scale.shape, *([1] * (z.ndim - 2)))
 
 
 def effective_step(pred: Prediction, step_size: float, norm: Norm) -> torch.Tensor:
@@ -334,6 +351,8 @@ class GradientParams(Protocol):
     def step_size(self) -> float: ...
     @property
     def norm(self) -> Norm: ...
+    @property
+    def reflectance_step(self) -> float: ...
 
 
 def run_mcg(
@@ -352,9 +371,10 @@ def run_mcg(
     constraint = active(constraint, z_T)
     if constraint is None:
         return run_prior(schedule, denoiser, reverse, z_T, params.num_steps, callback)
-    alpha, norm = params.step_size, params.norm
+    alpha, norm, rho = params.step_size, params.norm, params.reflectance_step
 
     def step(z_t: torch.Tensor, t: int, s: int) -> tuple[torch.Tensor, Prediction, dict]:
-        return mcg_step(schedule, denoiser, reverse, z_t, t, s, constraint, alpha, norm, generator)
+        return mcg_step(schedule, denoiser, reverse, z_t, t, s, constraint, alpha, norm,
+                        generator, rho)  # fmt: skip
 
     return run_chain(schedule, params.num_steps, z_T, step, callback)

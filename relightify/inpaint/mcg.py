@@ -55,10 +55,13 @@ class Params:
     """alpha of Eq. 9e-9f (for norm="l2": the step along the normalised gradient)."""
     norm: _steps.Norm = "l2"
     """"l2": differentiate ||r|| (official MCG/DPS code); "squared": ||r||^2 (Eq. 9d)."""
+    reflectance_step: float = 1.0
+    """Multiplier of alpha on the channels observed nowhere (the reflectance maps' latents):
+    1 is Eq. 9f as written; 0 leaves them to the reverse step (``_steps.mcg_step``)."""
 
     def __post_init__(self) -> None:
         _steps.check_num_steps(self.num_steps)
-        _steps.check_gradient_params(self.step_size, self.norm)
+        _steps.check_gradient_params(self.step_size, self.norm, self.reflectance_step)
 
     def model_calls(self, schedule: NoiseSchedule) -> int:
         return self.num_steps or schedule.num_steps

@@ -48,11 +48,14 @@ class Params:
     best on the compact checkpoint (module notes)."""
     norm: _steps.Norm = "l2"
     """"l2": differentiate ||r|| (official MCG/DPS code); "squared": ||r||^2 (Eq. 9d)."""
+    reflectance_step: float = 1.0
+    """Multiplier of alpha on the channels observed nowhere (the reflectance maps' latents):
+    1 is Eq. 9f as written; 0 leaves them to the reverse step (``_steps.mcg_step``)."""
 
     def __post_init__(self) -> None:
         _steps.check_num_steps(self.num_steps)
         _steps.check_eta(self.eta)
-        _steps.check_gradient_params(self.step_size, self.norm)
+        _steps.check_gradient_params(self.step_size, self.norm, self.reflectance_step)
 
     def model_calls(self, schedule: NoiseSchedule) -> int:
         return self.num_steps
