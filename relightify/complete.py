@@ -40,10 +40,17 @@ DEFAULT_ALGORITHM = "mcg_ddim"
 RePaint's diffuse albedo is higher on average but varies widely from draw to draw;
 ``--algorithm repaint`` for it)."""
 
-RECOMMENDED: dict[str, dict] = {"repaint": {"num_steps": 100}}
+RECOMMENDED: dict[str, dict] = {
+    "repaint": {"num_steps": 100},
+    "mcg_ddim": {"reflectance_step": 2.0},
+}
 """Settings a sampler gets unless told otherwise, on top of its ``Params`` defaults: RePaint
 visits 100 of the 1,000 levels (910 model calls with its 10 x 10 jumps, the setting the
-evaluation measured) instead of all of them (9,640 calls)."""
+evaluation measured) instead of all of them (9,640 calls); MCG+DDIM takes twice its step on
+the reflectance channels (``reflectance_step`` 2 of 0, 1, 2, 4 and 8, chosen on 8 val samples
+of ``data/compact`` by the mean margin of the three reflectance maps over the train mean maps,
+then measured on the test split: README, "Sampler-side ablation"; ``results/reflectance_step/``).
+The sampler modules keep Eq. 9 as written (1)."""
 
 
 @dataclass

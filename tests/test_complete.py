@@ -3,6 +3,8 @@ output equals running those pieces by hand; several samples per input differ onl
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import torch
 
 from relightify.complete import complete, default_params, sample_prior
@@ -65,3 +67,18 @@ def test_prior_is_seeded() -> None:
     a = sample_prior(model, 2, algorithm="ddim", params=params, seed=3)
     b = sample_prior(model, 2, algorithm="ddim", params=params, seed=3)
     assert torch.equal(a.maps, b.maps) and a.constraint is None and a.model_calls == 3
+
+
+def test_recommended_reflectance_step_and_its_overrides() -> None:
+    """MCG+DDIM gets the measured reflectance step unless told otherwise; the sampler module
+    keeps Eq. 9 as written; relightify.sample's --reflectance-step reaches the Params."""
+    from relightify.inpaint import algorithm as sampler_module
+    from relightify.sample import SampleConfig, _params
+
+    assert sampler_module("mcg_ddim").Params().reflectance_step == 1.0
+    assert default_params("mcg_ddim").reflectance_step == 2.0
+    assert default_params("mcg_ddim", reflectance_step=1.0).reflectance_step == 1.0
+    assert default_params("mcg").reflectance_step == 1.0
+    given = SampleConfig(out=Path("unused"), reflectance_step=0.5)
+    assert _params(given, "mcg_ddim").reflectance_step == 0.5
+    assert _params(SampleConfig(out=Path("unused")), "mcg_ddim").reflectance_step == 2.0

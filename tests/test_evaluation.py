@@ -86,13 +86,19 @@ def test_sampler_overrides_are_typed_checked_and_change_the_cache_key() -> None:
             M.parse_sampler_overrides(bad, ["mcg_ddim"])
     with pytest.raises(ValueError, match="none of the samplers"):
         M.parse_sampler_overrides(["step_size=4"], ["mean", "repaint"])
-    # The defaults resolve to the first version's params (cached completions stay valid);
-    # any other setting does not.
+    # The defaults resolve to the first version's params (cached completions stay valid),
+    # except where a default changed since (MCG+DDIM's reflectance_step, 1 then): those must
+    # not reuse them; nor may any other setting.
+    changed = {"mcg_ddim": {"reflectance_step": 2.0}}
     for name in M.SAMPLERS:
         for quick in (False, True):
             resolved = dataclasses.asdict(M.sampler_params(name, quick, 100))
-            assert resolved == _first_params(name, quick, 100), (name, quick)
+            first = _first_params(name, quick, 100)
+            assert resolved == {**first, **changed.get(name, {})}, (name, quick)
+            assert (resolved == first) == (name not in changed), (name, quick)
     assert dataclasses.asdict(params) != _first_params("mcg_ddim", False, 100)
+    one = M.sampler_params("mcg_ddim", False, 100, {"reflectance_step": 1.0})
+    assert dataclasses.asdict(one) == _first_params("mcg_ddim", False, 100)
 
 
 @dataclass
