@@ -25,8 +25,8 @@ Writes ``OUT/table.md``, ``table.csv``, ``table.tex``, ``config.json``, ``per_sa
 (the seam figures of every test sample) and ``prior_checks.png`` (the face-mean colour of the
 prior's samples beside the data's, and a few completions with the mask edge).
 
-    python -m evaluation.prior_checks --data data/default
-    python -m evaluation.prior_checks --data data/compact --n 16 --threads 1
+    python -m evaluation.prior_checks                      # data/compact, the default
+    python -m evaluation.prior_checks --data data/default --n 16 --threads 1
 """
 
 from __future__ import annotations
@@ -64,8 +64,9 @@ SPREAD_MAPS = ("texture", "diffuse_albedo")
 
 @dataclass
 class PriorChecksConfig:
-    data: Path = Path("data/default")
-    """Dataset folder (``datagen.render_uv``): train and test splits of ``packed/``."""
+    data: Path = Path("data/compact")
+    """Dataset folder (``datagen.render_uv``): train and test splits of ``packed/``; the
+    default is the shipped checkpoints' dataset, as in the other evaluation commands."""
     checkpoint: Path | None = None
     """A ``model.safetensors``; default: ``relightify.model.DEFAULT_CHECKPOINT``."""
     out: Path = Path("results/prior_checks")
