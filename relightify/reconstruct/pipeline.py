@@ -82,8 +82,8 @@ class ReconstructConfig:
     """Model checkpoint (default: ``relightify.model.DEFAULT_CHECKPOINT``, the shipped
     ``checkpoints/compact_long``)."""
     algorithm: str = "mcg_ddim"  # = relightify.complete.DEFAULT_ALGORITHM (a test checks)
-    """Completion sampler (every one of ``relightify.inpaint``; ``repaint`` runs at 100 levels,
-    ``relightify.complete.RECOMMENDED``)."""
+    """Completion sampler (every one of ``relightify.inpaint``; ``repaint`` runs at 100 levels
+    and ``mcg_ddim`` with reflectance_step 2, ``relightify.complete.RECOMMENDED``)."""
     samples: int = 1
     """Completions drawn from the posterior (one batch); K > 1 writes ``*_std`` maps."""
     seed: int = 0
