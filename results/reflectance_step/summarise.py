@@ -4,10 +4,11 @@ from the saved metrics of each run's ``multipie_table`` and ``reflectance_psnr``
     python results/reflectance_step/summarise.py        # the test runs: writes ./table.md
     python results/reflectance_step/summarise.py val    # the val runs: writes val/table.md
 
-Each run folder ``rho*/`` holds ``multipie_table/metrics.csv`` (the classical methods and
-MCG+DDIM) and ``reflectance_psnr/metrics.csv`` (MCG+DDIM, the same cached draws); the train
-mean maps' row comes from ``reflectance_psnr``'s own ``table.csv``. Hidden-texture PSNR is the
-mean over samples and both signs of a yaw (as ``table.md``); reflectance is from the 0° view.
+Each run folder, ``rho*/`` (one draw) or ``mean4_rho*/`` (``--posterior-samples 4``), holds
+``multipie_table/metrics.csv`` (the classical methods and MCG+DDIM) and
+``reflectance_psnr/metrics.csv`` (MCG+DDIM, the same cached draws); the train mean maps' row
+comes from ``reflectance_psnr``'s own ``table.csv``. Hidden-texture PSNR is the mean over
+samples and both signs of a yaw (as ``table.md``); reflectance is from the 0° view.
 """
 
 from __future__ import annotations
@@ -60,9 +61,8 @@ def train_mean_maps(table_csv: Path) -> dict[str, float]:
 
 def main() -> None:
     folder = HERE / (sys.argv[1] if len(sys.argv) > 1 else "")
-    runs = sorted(
-        p for p in folder.glob("rho*") if (p / "reflectance_psnr" / "metrics.csv").is_file()
-    )
+    found = [*sorted(folder.glob("rho*")), *sorted(folder.glob("mean4_rho*"))]
+    runs = [p for p in found if (p / "reflectance_psnr" / "metrics.csv").is_file()]
     if not runs:
         raise SystemExit(f"no run folders with reflectance_psnr/metrics.csv under {folder}")
     texture = {p.name: hidden_texture(p / "multipie_table" / "metrics.csv") for p in runs}
@@ -78,7 +78,8 @@ def main() -> None:
         r = reflectance(p / "reflectance_psnr" / "metrics.csv", "mcg_ddim")
         cells = [f"{t[('mcg_ddim', y)]:.2f} ({t[('mcg_ddim', y)] - best[y]:+.2f})" for y in YAWS]
         cells += [f"{r[c]:.2f} ({r[c] - mean_maps[c]:+.2f})" for c, _ in MAPS]
-        lines.append(f"| MCG+DDIM, {p.name.replace('rho', 'reflectance_step ')} | "
+        label = p.name.replace("mean4_", "mean of 4 draws, ").replace("rho", "reflectance_step ")
+        lines.append(f"| MCG+DDIM, {label} | "
                      + " | ".join(cells) + " |")  # fmt: skip
     text = "\n".join(lines) + "\n"
     (folder / "table.md").write_text(text)
