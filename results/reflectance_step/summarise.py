@@ -4,7 +4,8 @@ from the saved metrics of each run's ``multipie_table`` and ``reflectance_psnr``
     python results/reflectance_step/summarise.py        # the test runs: writes ./table.md
     python results/reflectance_step/summarise.py val    # the val runs: writes val/table.md
 
-Each run folder, ``rho*/`` (one draw) or ``mean4_rho*/`` (``--posterior-samples 4``), holds
+Each run folder, ``rho*/`` (one draw), ``mean4_rho*/`` (``--posterior-samples 4``) or
+``steps500_rho*/`` (``--sampler-param num_steps=500``), holds
 ``multipie_table/metrics.csv`` (the classical methods and MCG+DDIM) and
 ``reflectance_psnr/metrics.csv`` (MCG+DDIM, the same cached draws); the train mean maps' row
 comes from ``reflectance_psnr``'s own ``table.csv``. Hidden-texture PSNR is the mean over
@@ -23,6 +24,10 @@ YAWS = (0, 30, 60, 90)
 CLASSICAL = ("mean", "mirror", "biharmonic")
 MAPS = (("psnr_diffuse_albedo", "Ad"), ("psnr_specular_albedo", "As"), ("psnr_normals", "N"),
         ("psnr_si_diffuse_albedo", "Ad up to exposure"))  # fmt: skip
+
+
+PREFIXES = {"mean4_": "mean of 4 draws, ", "steps500_": "500 DDIM steps, "}
+"""Folder-name prefixes of the runs with another setting besides the step, and their label."""
 
 
 def _mean(values: list[float]) -> float:
@@ -61,7 +66,7 @@ def train_mean_maps(table_csv: Path) -> dict[str, float]:
 
 def main() -> None:
     folder = HERE / (sys.argv[1] if len(sys.argv) > 1 else "")
-    found = [*sorted(folder.glob("rho*")), *sorted(folder.glob("mean4_rho*"))]
+    found = [*sorted(folder.glob("rho*")), *sorted(folder.glob("*_rho*"))]
     runs = [p for p in found if (p / "reflectance_psnr" / "metrics.csv").is_file()]
     if not runs:
         raise SystemExit(f"no run folders with reflectance_psnr/metrics.csv under {folder}")
@@ -78,7 +83,9 @@ def main() -> None:
         r = reflectance(p / "reflectance_psnr" / "metrics.csv", "mcg_ddim")
         cells = [f"{t[('mcg_ddim', y)]:.2f} ({t[('mcg_ddim', y)] - best[y]:+.2f})" for y in YAWS]
         cells += [f"{r[c]:.2f} ({r[c] - mean_maps[c]:+.2f})" for c, _ in MAPS]
-        label = p.name.replace("mean4_", "mean of 4 draws, ").replace("rho", "reflectance_step ")
+        label = p.name.replace("rho", "reflectance_step ")
+        for prefix, words in PREFIXES.items():
+            label = label.replace(prefix, words)
         lines.append(f"| MCG+DDIM, {label} | "
                      + " | ".join(cells) + " |")  # fmt: skip
     text = "\n".join(lines) + "\n"
