@@ -253,18 +253,15 @@ def mcg_step(
     step_size: float,
     norm: Norm,
     generator: torch.Generator,
-    reflectance_step: float = 1.0,
+    grad_scale: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, Prediction, dict]:
     """One MCG step z_t -> z_s, Eq. 9a-9f, and the figures to report (residual and effective
     alpha). The last line is Eq. 9e and 9f at once: (1 - M) covers the unknown texture and
-    every unobserved channel (the reflectance maps). ``reflectance_step`` multiplies the
-    step on the channels the constraint observes nowhere (Eq. 9f; 1 is the paper's, 0 leaves
-    them to the reverse step alone, as Score-SDE and RePaint do)."""
+    every unobserved channel (the reflectance maps). ``grad_scale`` (``channel_step``), when
+    given, multiplies the step per channel (None: Eq. 9f as written)."""
     pred = predict_with_gradient(denoiser, z_t, t, constraint, norm)  # Eq. 9c, 9d
     z_unknown = reverse(z_t, t, s, pred)  # Eq. 9a
-    grad = pred.grad
-    if reflectance_step != 1.0:
-        grad = grad * channel_step(constraint, grad, reflectance_step)
+    grad = pred.grad if grad_scale is None else pred.grad * grad_scale
     z_s = paste_known(schedule, z_unknown - step_size * grad, s, constraint, generator)
     info = {"residual": pred.residual, "step_size": effective_step(pred, step_size, norm)}
     return z_s, pred, info
@@ -272,7 +269,8 @@ def mcg_step(
 
 def channel_step(constraint: Constraint, z: torch.Tensor, reflectance_step: float) -> torch.Tensor:
     """(B|1, C, 1, ...) multiplier of the MCG step: 1 on a channel the constraint observes
-    anywhere (per sample), ``reflectance_step`` on one it observes nowhere."""
+    anywhere (per sample), ``reflectance_step`` on one it observes nowhere (1 is the paper's;
+    0 leaves those channels to the reverse step alone, as Score-SDE and RePaint do)."""
     m = constraint.known_mask
     observed = m.reshape(m.shape[0], m.shape[1], -1).amax(-1) > 0
     scale = torch.where(observed, 1.0, reflectance_step).to(z.dtype)
@@ -372,9 +370,10 @@ def run_mcg(
     if constraint is None:
         return run_prior(schedule, denoiser, reverse, z_T, params.num_steps, callback)
     alpha, norm, rho = params.step_size, params.norm, params.reflectance_step
+    scale = None if rho == 1.0 else channel_step(constraint, z_T, rho)  # fixed over the run
 
     def step(z_t: torch.Tensor, t: int, s: int) -> tuple[torch.Tensor, Prediction, dict]:
         return mcg_step(schedule, denoiser, reverse, z_t, t, s, constraint, alpha, norm,
-                        generator, rho)  # fmt: skip
+                        generator, scale)  # fmt: skip
 
     return run_chain(schedule, params.num_steps, z_T, step, callback)

@@ -57,7 +57,7 @@ class Params:
     """"l2": differentiate ||r|| (official MCG/DPS code); "squared": ||r||^2 (Eq. 9d)."""
     reflectance_step: float = 1.0
     """Multiplier of alpha on the channels observed nowhere (the reflectance maps' latents):
-    1 is Eq. 9f as written; 0 leaves them to the reverse step (``_steps.mcg_step``)."""
+    1 is Eq. 9f as written; 0 leaves them to the reverse step (``_steps.channel_step``)."""
 
     def __post_init__(self) -> None:
         _steps.check_num_steps(self.num_steps)
