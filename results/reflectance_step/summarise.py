@@ -7,8 +7,8 @@ from the saved metrics of each run's ``multipie_table`` and ``reflectance_psnr``
 Each run folder, ``rho*/`` (one draw), ``mean4_rho*/`` (``--posterior-samples 4``) or
 ``steps500_rho*/`` (``--sampler-param num_steps=500``), holds
 ``multipie_table/metrics.csv`` (the classical methods and MCG+DDIM) and
-``reflectance_psnr/metrics.csv`` (MCG+DDIM, the same cached draws); the train mean maps' row
-comes from ``reflectance_psnr``'s own ``table.csv``. Hidden-texture PSNR is the mean over
+``reflectance_psnr/metrics.csv`` (MCG+DDIM, the same cached draws, and the train mean maps'
+rows). Hidden-texture PSNR is the mean over
 samples and both signs of a yaw (as ``table.md``); reflectance is from the 0° view.
 """
 
@@ -16,8 +16,9 @@ from __future__ import annotations
 
 import csv
 import sys
-from collections import defaultdict
 from pathlib import Path
+
+from evaluation.tables import mean_of
 
 HERE = Path(__file__).parent
 YAWS = (0, 30, 60, 90)
@@ -30,38 +31,13 @@ PREFIXES = {"mean4_": "mean of 4 draws, ", "steps500_": "500 DDIM steps, "}
 """Folder-name prefixes of the runs with another setting besides the step, and their label."""
 
 
-def _mean(values: list[float]) -> float:
-    return sum(values) / len(values)
+def read_rows(metrics: Path) -> list[dict]:
+    with metrics.open(newline="") as f:
+        return list(csv.DictReader(f))
 
 
-def hidden_texture(metrics: Path) -> dict[tuple[str, int], float]:
-    """(method, |yaw|) -> mean hidden-texture PSNR."""
-    by: dict[tuple[str, int], list[float]] = defaultdict(list)
-    with metrics.open() as f:
-        for row in csv.DictReader(f):
-            by[(row["method"], abs(int(row["yaw"])))].append(float(row["psnr_hidden"]))
-    return {k: _mean(v) for k, v in by.items()}
-
-
-def reflectance(metrics: Path, method: str) -> dict[str, float]:
-    """column -> mean PSNR of ``method`` from the 0° view."""
-    with metrics.open() as f:
-        rows = [r for r in csv.DictReader(f) if r["method"] == method and int(r["yaw"]) == 0]
-    return {col: _mean([float(r[col]) for r in rows]) for col, _ in MAPS}
-
-
-def train_mean_maps(table_csv: Path) -> dict[str, float]:
-    lines = table_csv.read_text().splitlines()
-    start = next(i for i, line in enumerate(lines) if line.startswith("method,"))
-    rows = list(csv.DictReader(lines[start:]))
-    row = next(r for r in rows if r.get("method") == "train mean maps")
-    names = {
-        "psnr_diffuse_albedo": "Ad PSNR",
-        "psnr_specular_albedo": "As PSNR",
-        "psnr_normals": "N PSNR",
-        "psnr_si_diffuse_albedo": "Ad PSNR up to exposure",
-    }
-    return {col: float(row[names[col]]) for col, _ in MAPS}
+def is_abs_yaw(yaw: int):
+    return lambda value: abs(int(value)) == yaw
 
 
 def main() -> None:
@@ -70,18 +46,27 @@ def main() -> None:
     runs = [p for p in found if (p / "reflectance_psnr" / "metrics.csv").is_file()]
     if not runs:
         raise SystemExit(f"no run folders with reflectance_psnr/metrics.csv under {folder}")
-    texture = {p.name: hidden_texture(p / "multipie_table" / "metrics.csv") for p in runs}
-    best = {y: max(texture[runs[0].name][(m, y)] for m in CLASSICAL) for y in YAWS}
-    mean_maps = train_mean_maps(runs[0] / "reflectance_psnr" / "table.csv")
+    texture = {p.name: read_rows(p / "multipie_table" / "metrics.csv") for p in runs}
+    refl = {p.name: read_rows(p / "reflectance_psnr" / "metrics.csv") for p in runs}
+
+    def hidden(run: str, method: str, yaw: int) -> float:
+        return mean_of(texture[run], "psnr_hidden", method=method, yaw=is_abs_yaw(yaw))
+
+    def at_0(run: str, method: str, col: str) -> float:
+        return mean_of(refl[run], col, method=method, yaw="0")
+
+    first = runs[0].name
+    best = {y: max(hidden(first, m, y) for m in CLASSICAL) for y in YAWS}
+    mean_maps = {c: at_0(first, "train mean maps", c) for c, _ in MAPS}
     head = ["run", *[f"T {y}°" for y in YAWS], *[name for _, name in MAPS]]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     lines.append("| best classical / train mean maps | "
                  + " | ".join(f"{best[y]:.2f}" for y in YAWS) + " | "
                  + " | ".join(f"{mean_maps[c]:.2f}" for c, _ in MAPS) + " |")  # fmt: skip
     for p in runs:
-        t = texture[p.name]
-        r = reflectance(p / "reflectance_psnr" / "metrics.csv", "mcg_ddim")
-        cells = [f"{t[('mcg_ddim', y)]:.2f} ({t[('mcg_ddim', y)] - best[y]:+.2f})" for y in YAWS]
+        t = {y: hidden(p.name, "mcg_ddim", y) for y in YAWS}
+        r = {c: at_0(p.name, "mcg_ddim", c) for c, _ in MAPS}
+        cells = [f"{t[y]:.2f} ({t[y] - best[y]:+.2f})" for y in YAWS]
         cells += [f"{r[c]:.2f} ({r[c] - mean_maps[c]:+.2f})" for c, _ in MAPS]
         label = p.name.replace("rho", "reflectance_step ")
         for prefix, words in PREFIXES.items():
