@@ -56,6 +56,7 @@ from datagen.dataset.sample import (
 from datagen.subjects import SubjectError
 from envmaps.io import EnvmapError
 from mitsuba_backend import ENV_VARIANT, BackendError
+from uvmaps.dataset_id import dataset_sha256
 from uvmaps.image_io import atomic_path, output_folder_problem
 
 __all__ = ["SCHEMA_VERSION", "DatasetError", "RenderUVConfig", "main", "plan_dataset", "run"]
@@ -298,6 +299,7 @@ def run(cfg: RenderUVConfig, progress: bool = True) -> dict:
         "skipped": done_before,
         "seconds": seconds,
         "complete": manifest is not None,
+        "dataset_sha256": dataset_sha256(cfg.out) if manifest is not None else None,
         "out": str(cfg.out),
     }
 
@@ -310,7 +312,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"datagen.render_uv: error: {err}", file=sys.stderr)
         return 2
     rate = summary["written"] / summary["seconds"] if summary["seconds"] > 0 else 0.0
-    state = "complete: wrote manifest.json and packed/" if summary["complete"] else (
+    state = (
+        f"complete: wrote manifest.json and packed/ (dataset sha256 {summary['dataset_sha256']})"
+    ) if summary["complete"] else (
         "incomplete: other shards still to run"
     )  # fmt: skip
     print(

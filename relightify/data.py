@@ -40,11 +40,15 @@ from uvmaps.conventions import (
     from_network,
     to_network,
 )
+from uvmaps.dataset_id import dataset_sha256 as _dataset_sha256
 
 __all__ = [
     "DataError",
     "PackedSplit",
     "check_model_space",
+    "dataset_meta",
+    "dataset_mismatch",
+    "dataset_sha256",
     "manifest_sha256",
     "mirror_maps",
     "read_manifest",
@@ -58,11 +62,41 @@ class DataError(ValueError):
 
 
 def manifest_sha256(root: str | Path) -> str:
-    """sha256 (hex) of the bytes of ``root/manifest.json``: the dataset's identity."""
+    """sha256 (hex) of the bytes of ``root/manifest.json``. It changes when a finished dataset
+    is merged again at another commit (the ``code_version`` stamp); ``dataset_sha256`` does not."""
     path = Path(root) / "manifest.json"
     if not path.is_file():
         raise DataError(f"{path}: no manifest.json (is {root} a dataset folder?)")
     return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def dataset_sha256(root: str | Path) -> str:
+    """``uvmaps.dataset_id.dataset_sha256`` (the manifest without its ``code_version``, then
+    the packed arrays), raising ``DataError``: the identity that a rebuild can be checked by."""
+    try:
+        return _dataset_sha256(root)
+    except ValueError as err:
+        raise DataError(str(err)) from err
+
+
+def dataset_meta(manifest_sha256: str, dataset_sha256: str | None = None) -> dict[str, str]:
+    """The dataset's identity as a checkpoint's metadata records it."""
+    meta = {"manifest_sha256": manifest_sha256}
+    if dataset_sha256 is not None:
+        meta["dataset_sha256"] = dataset_sha256
+    return meta
+
+
+def dataset_mismatch(meta: dict, dataset: dict[str, str]) -> str | None:
+    """Why the checkpoint metadata ``meta`` was not made from ``dataset`` (``dataset_meta``), or
+    None. The content hash decides when both have one (a dataset merged again at another commit
+    is the same dataset); checkpoints from before it existed are judged by the manifest's bytes."""
+    key = "dataset_sha256" if meta.get("dataset_sha256") and dataset.get("dataset_sha256") else (
+        "manifest_sha256"
+    )  # fmt: skip
+    if meta.get(key) == dataset.get(key):
+        return None
+    return f"{key} {meta.get(key)} in the checkpoint, {dataset.get(key)} in the dataset"
 
 
 def read_manifest(root: str | Path) -> dict:

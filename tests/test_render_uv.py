@@ -15,6 +15,7 @@ import pytest
 
 from datagen.render_uv import RenderUVConfig, main, run
 from envmaps.io import list_envmaps
+from uvmaps.dataset_id import dataset_sha256
 from uvmaps.image_io import read_exr, write_exr
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -93,9 +94,46 @@ def test_same_config_same_bytes(reference: Path, envdir: Path, tmp_path: Path) -
     a = json.loads((out / "manifest.json").read_text())
     b = json.loads((reference / "manifest.json").read_text())
     assert a == b
+    assert dataset_sha256(out) == dataset_sha256(reference)
     other = tmp_path / "other"
     run(_cfg(other, envdir, "--seed", "1"), progress=False)
     assert _maps(other) != _maps(reference)
+    assert dataset_sha256(other) != dataset_sha256(reference)
+
+
+def test_dataset_sha256_ignores_the_commit_stamp_and_sees_every_packed_byte(
+    reference: Path, envdir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A finished dataset merged again at another commit: the manifest's bytes change (its
+    code_version), the content hash does not; one flipped byte of a packed array changes it."""
+    import shutil
+
+    import datagen.dataset.pack as pack
+    from relightify.data import manifest_sha256
+
+    out = tmp_path / "remerged"
+    shutil.copytree(reference, out)
+    monkeypatch.setattr(pack, "code_version", lambda: "relightify-toolkit 0.0.0 (0123456789ab)")
+    summary = run(_cfg(out, envdir), progress=False)
+    assert summary["written"] == 0 and summary["complete"]
+    assert manifest_sha256(out) != manifest_sha256(reference)
+    assert summary["dataset_sha256"] == dataset_sha256(reference)
+    for name in ("packed/test.npy", "packed/val_face_mask.npy"):
+        path = out / name
+        original = path.read_bytes()
+        flipped = bytearray(original)
+        flipped[-1] ^= 1
+        path.write_bytes(bytes(flipped))
+        assert dataset_sha256(out) != dataset_sha256(reference), name
+        path.write_bytes(original)
+    assert dataset_sha256(out) == dataset_sha256(reference)
+    manifest = json.loads((out / "manifest.json").read_text())
+    manifest["samples"][0]["exposure"] += 1e-9
+    (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
+    assert dataset_sha256(out) != dataset_sha256(reference)
+    (out / "packed" / "train.npy").unlink()
+    with pytest.raises(ValueError, match=r"train\.npy"):
+        dataset_sha256(out)
 
 
 def test_shards_merge_into_the_single_run(reference: Path, envdir: Path, tmp_path: Path) -> None:

@@ -5,13 +5,15 @@ settings. (Resume after SIGKILL: test_train_resume.py; DDP: test_train_ddp.py.)"
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-from relightify.data import PackedSplit, manifest_sha256
+from relightify.checkpoint import CheckpointError
+from relightify.data import PackedSplit, dataset_sha256, manifest_sha256
 from relightify.model import Autoencoders, LatentModel
 from relightify.train import train
 from relightify.training.loop import ConfigMismatchError, batch_indices, lr_factor
@@ -75,6 +77,28 @@ def test_diffusion_run_gives_a_self_contained_model(ae_run, dataset, tmp_path):
     best_step = min(rows[1:], key=lambda r: float(r[col]))[0]
     best = LatentModel.from_checkpoint(out / "model_best.safetensors")
     assert best.meta["step"] == int(best_step)
+
+
+def test_diffusion_accepts_its_dataset_merged_again_and_refuses_another(ae_run, dataset, tmp_path):
+    """The autoencoders' dataset with a new code_version stamp (a re-merge at another commit)
+    is the same dataset; the same files with one packed byte changed are not."""
+    _, meta = Autoencoders.from_checkpoint(ae_run)
+    assert meta["dataset_sha256"] == dataset_sha256(dataset)
+    restamped = tmp_path / "restamped"
+    shutil.copytree(dataset, restamped)
+    manifest = json.loads((restamped / "manifest.json").read_text())
+    (restamped / "manifest.json").write_text(json.dumps({**manifest, "code_version": "x (1)"}))
+    assert manifest_sha256(restamped) != manifest_sha256(dataset)
+    train(diff_cfg(restamped, ae_run, tmp_path / "ldm", steps=1, checkpoint_every=1))
+    model = LatentModel.from_checkpoint(tmp_path / "ldm")
+    assert model.meta["dataset_sha256"] == dataset_sha256(dataset)
+    assert model.meta["manifest_sha256"] == manifest_sha256(restamped)
+    data = restamped / "packed" / "train.npy"
+    changed = bytearray(data.read_bytes())
+    changed[-1] ^= 1
+    data.write_bytes(bytes(changed))
+    with pytest.raises(CheckpointError, match=r"trained on another dataset.*dataset_sha256"):
+        train(diff_cfg(restamped, ae_run, tmp_path / "ldm2", steps=1, checkpoint_every=1))
 
 
 def test_lr_schedule_and_batches_are_pure_functions_of_the_step():

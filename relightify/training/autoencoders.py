@@ -50,7 +50,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from relightify.checkpoint import CheckpointError
-from relightify.data import PackedSplit, to_unit
+from relightify.data import PackedSplit, dataset_meta, to_unit
 from relightify.image_metrics import masked_mean, psnr, ssim_map
 from relightify.model import Autoencoders
 from relightify.networks import PatchDiscriminator
@@ -194,8 +194,15 @@ def latent_statistics(
 class AutoencoderStage:
     name = "autoencoders"
 
-    def __init__(self, cfg: AutoencoderTrainConfig, rt: Runtime, manifest_sha256: str) -> None:
+    def __init__(
+        self,
+        cfg: AutoencoderTrainConfig,
+        rt: Runtime,
+        manifest_sha256: str,
+        dataset_sha256: str | None = None,
+    ) -> None:
         self.cfg, self.rt, self.manifest_sha256 = cfg, rt, manifest_sha256
+        self.dataset_meta = dataset_meta(manifest_sha256, dataset_sha256)
         preset = get_preset(cfg.preset)
         self.train = PackedSplit(cfg.data, "train", preset.res)
         self.val = PackedSplit(cfg.data, "val", preset.res)
@@ -325,7 +332,7 @@ class AutoencoderStage:
                    **{f"latent_mean_{n}": stats[n]["mean"] for n in MAP_NAMES}}  # fmt: skip
         aes.save(
             self.cfg.out / self.model_file,
-            {**meta, "manifest_sha256": self.manifest_sha256, "latent_stats": stats,
+            {**meta, **self.dataset_meta, "latent_stats": stats,
              "val": val, "weights": "ema"},
         )  # fmt: skip
         if self.keep_best is not None:
@@ -371,7 +378,7 @@ class AutoencoderStage:
                            {n: latent_stats[n]["scale_factor"] for n in MAP_NAMES})  # fmt: skip
         out.save(
             final,
-            {**meta, "manifest_sha256": self.manifest_sha256, "latent_stats": latent_stats,
+            {**meta, **self.dataset_meta, "latent_stats": latent_stats,
              "val": figures, "weights": "ema_best_val_psnr_per_map",
              "best_steps": {n: chosen[n]["step"] for n in MAP_NAMES}},
         )  # fmt: skip

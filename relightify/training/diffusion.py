@@ -26,7 +26,7 @@ import torch
 import torch.nn.functional as F
 
 from relightify.checkpoint import CheckpointError, file_sha256
-from relightify.data import PackedSplit
+from relightify.data import PackedSplit, dataset_meta, dataset_mismatch
 from relightify.model import Autoencoders, LatentModel, eps_from_output
 from relightify.networks import build_unet, unet_kwargs
 from relightify.presets import get_preset
@@ -104,18 +104,25 @@ def _draws(gen: torch.Generator, batch: int, shape, num_steps: int):
 class DiffusionStage:
     name = "diffusion"
 
-    def __init__(self, cfg: DiffusionTrainConfig, rt: Runtime, manifest_sha256: str) -> None:
+    def __init__(
+        self,
+        cfg: DiffusionTrainConfig,
+        rt: Runtime,
+        manifest_sha256: str,
+        dataset_sha256: str | None = None,
+    ) -> None:
         self.cfg, self.rt, self.manifest_sha256 = cfg, rt, manifest_sha256
+        self.dataset_meta = dataset_meta(manifest_sha256, dataset_sha256)
         preset = get_preset(cfg.preset)
         ae_path = cfg.autoencoders
         ae_path = ae_path / "autoencoders.safetensors" if ae_path.is_dir() else ae_path
         self.autoencoders, self.ae_meta = Autoencoders.from_checkpoint(ae_path)
         self.autoencoders.to(rt.device)
         self.ae_sha256 = file_sha256(ae_path)
-        if self.ae_meta.get("manifest_sha256") != manifest_sha256:
+        problem = dataset_mismatch(self.ae_meta, self.dataset_meta)
+        if problem is not None:
             raise CheckpointError(
-                f"{ae_path}: trained on the dataset with manifest sha256 "
-                f"{self.ae_meta.get('manifest_sha256')}, not {cfg.data}'s {manifest_sha256}"
+                f"{ae_path}: trained on another dataset than {cfg.data} ({problem})"
             )
         if self.autoencoders.res != preset.res:
             raise CheckpointError(
@@ -202,7 +209,7 @@ class DiffusionStage:
                             self.schedule_spec, unet_output=self.cfg.unet_output)  # fmt: skip
         model.save(
             self.cfg.out / self.model_file,
-            {**meta, "manifest_sha256": self.manifest_sha256, "weights": "ema",
+            {**meta, **self.dataset_meta, "weights": "ema",
              "preset": get_preset(self.cfg.preset).to_dict(), "val": val,
              "autoencoders_val": self.ae_meta.get("val", {}),
              "autoencoders_latent_stats": self.ae_meta.get("latent_stats", {}),
