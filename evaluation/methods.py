@@ -155,7 +155,9 @@ def sampler_params(name: str, quick: bool, repaint_levels: int = 100,
 
     if quick:
         steps = {"score_sde": 20, "repaint": 10, "mcg": 20, "mcg_ddim": 10}[name]
-        given = {"num_steps": steps, "jump_length": 3, "jump_n_sample": 2}
+        given = {"num_steps": steps}
+        if name == "repaint":  # MCG+DDIM's resampling stays off, as by default
+            given.update(jump_length=3, jump_n_sample=2)
     elif name == "repaint":
         given = {"num_steps": repaint_levels}
     else:

@@ -157,11 +157,14 @@ _FIRST_PARAMS = {
         "step_size": 0.5,
         "norm": "l2",
         "reflectance_step": 1.0,
+        "jump_n_sample": 1,
+        "jump_length": 10,
     },
 }
 """Each sampler's resolved ``Params`` in the evaluation before they entered the cache key. A
 field added since enters with the value that reproduces the earlier sampler exactly
-(``reflectance_step`` 1.0: the step not scaled), so those completions stay valid."""
+(``reflectance_step`` 1.0: the step not scaled; ``jump_n_sample`` 1: no resampling), so those
+completions stay valid."""
 _FIRST_QUICK_STEPS = {"score_sde": 20, "repaint": 10, "mcg": 20, "mcg_ddim": 10}
 
 

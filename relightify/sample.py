@@ -82,10 +82,12 @@ class SampleConfig:
     default: the algorithm's (``relightify.complete.RECOMMENDED``)."""
     eta: float = 0.0
     """DDIM's eta (ddim, mcg_ddim)."""
-    jump_length: int = 10
-    """RePaint: levels to go back up at each resampling point."""
-    jump_n_sample: int = 10
-    """RePaint: passes through each resampling point."""
+    jump_length: int | None = None
+    """RePaint, and MCG+DDIM with resampling: levels to go back up at each resampling point;
+    default: the algorithm's (10)."""
+    jump_n_sample: int | None = None
+    """Passes through each resampling point; default: the algorithm's (RePaint 10, MCG+DDIM
+    ``relightify.complete.RECOMMENDED``; 1 is no resampling)."""
     paste_known: bool = True
     """Paste the observed texels back into the decoded maps."""
     seamless: bool = True

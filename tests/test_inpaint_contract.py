@@ -198,6 +198,36 @@ def test_reflectance_step_scales_only_the_unobserved_channels(name: str, denoise
         algorithm(name).Params(reflectance_step=-1.0)
 
 
+def test_mcg_ddim_resampling_walks_repaints_path(denoiser) -> None:
+    """MCG+DDIM with jumps: 6 DDIM levels, points every 2 from the clean end below the top
+    block (0 and 2), each re-walked twice more: 6 + 2 * 2 * 2 = 14 model calls, each reported,
+    the known region kept. With eta 1 (the ancestral step) and alpha 0 it is RePaint on the
+    same levels and jumps, draw for draw; jump_n_sample 1 is the sampler without resampling."""
+    c = texture_constraint()
+    jumps = {"num_steps": 6, "jump_length": 2, "jump_n_sample": 3}
+    counter = CountingDenoiser(denoiser)
+    seen: list[dict] = []
+    z0 = run("mcg_ddim", counter, c, callback=seen.append, step_size=0.7, **jumps)
+    params = algorithm("mcg_ddim").Params(**jumps)
+    assert counter.calls == params.model_calls(SCHEDULE) == len(seen) == 14
+    assert [s["step"] for s in seen] == list(range(14)) and seen[-1]["t_next"] == -1
+    assert [s["t"] for s in seen].count(seen[0]["t"]) == 1  # the top block is walked once
+    m = c.known_mask.bool().expand_as(z0)
+    assert torch.equal(z0[m], c.known.expand_as(z0)[m])
+    assert not torch.allclose(z0, run("mcg_ddim", denoiser, c, step_size=0.7, num_steps=6))
+    assert torch.equal(
+        run("mcg_ddim", denoiser, c, step_size=0.7, num_steps=6, jump_n_sample=1, jump_length=2),
+        run("mcg_ddim", denoiser, c, step_size=0.7, num_steps=6),
+    )
+    assert torch.allclose(
+        run("mcg_ddim", denoiser, c, eta=1.0, step_size=0.0, **jumps),
+        run("repaint", denoiser, c, **jumps),
+        atol=1e-5,
+    )
+    with pytest.raises(ValueError, match="jump_n_sample"):
+        algorithm("mcg_ddim").Params(jump_n_sample=0)
+
+
 def test_mcg_reports_its_effective_step(denoiser) -> None:
     seen: list[dict] = []
     run("mcg", denoiser, texture_constraint(), step_size=0.3, norm="l2", callback=seen.append)

@@ -106,6 +106,17 @@ CONDITIONAL = [
     ("repaint", {"num_steps": 100}),
     ("mcg", {"num_steps": STEPS, "step_size": 4 / STEPS, "norm": "squared"}),
     ("mcg_ddim", {"num_steps": STEPS, "step_size": 1.7 / STEPS, "norm": "squared", "eta": 0.0}),
+    # with RePaint's resampling on its levels
+    (
+        "mcg_ddim",
+        {
+            "num_steps": 50,
+            "step_size": 1.7 / 50,
+            "norm": "squared",
+            "jump_length": 5,
+            "jump_n_sample": 3,
+        },
+    ),
 ]
 
 

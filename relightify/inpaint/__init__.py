@@ -5,7 +5,8 @@ callback=None) -> z0`` and its own ``Params``.
     ddpm, ddim              the prior, unconditionally (constraint None or empty)
     score_sde               replacement (Eq. 9 without the gradient term)
     repaint                 replacement with resampling (jump_length, jump_n_sample)
-    mcg, mcg_ddim           Relightify Eq. 9 (manifold-constrained gradient), DDPM or DDIM steps
+    mcg, mcg_ddim           Relightify Eq. 9 (manifold-constrained gradient), DDPM or DDIM steps;
+                            mcg_ddim optionally with RePaint's resampling (jump_n_sample > 1)
 """
 
 from __future__ import annotations

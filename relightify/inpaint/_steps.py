@@ -96,6 +96,42 @@ def check_eta(eta: float) -> None:
         raise ValueError(f"eta must be >= 0, got {eta}")
 
 
+def check_jumps(jump_length: int, jump_n_sample: int) -> None:
+    if jump_length < 1 or jump_n_sample < 1:
+        raise ValueError(
+            f"jump_length and jump_n_sample must be >= 1, got {jump_length}, {jump_n_sample}"
+        )
+
+
+def jump_schedule(num_steps: int, jump_length: int, jump_n_sample: int) -> list[int]:
+    """The positions the chain visits, as indices into its N = num_steps levels: from N - 1
+    (the noisiest) to -1 (clean), each move +1 (re-noise) or -1 (a model call).
+
+    Resampling points sit every jump_length levels counted from the clean end (positions
+    -1, jump_length - 1, ...), below the top block (a point needs jump_length levels above it
+    that are not the start); arriving at one from above, the chain goes back up jump_length
+    levels and down again, jump_n_sample - 1 times. N = 250, 10, 10 gives 2,410 down steps.
+    """
+    if num_steps < 1 or jump_length < 1 or jump_n_sample < 1:
+        raise ValueError("num_steps, jump_length and jump_n_sample must all be >= 1")
+    # remaining[p]: resamplings left at the point p levels above clean (position p - 1).
+    remaining = {p: jump_n_sample - 1 for p in range(0, num_steps - jump_length, jump_length)}
+    path, p = [num_steps - 1], num_steps
+    while p > 0:
+        p -= 1
+        path.append(p - 1)
+        if remaining.get(p, 0) > 0:
+            remaining[p] -= 1
+            path.extend(range(p, p + jump_length))  # up to position p + jump_length - 1
+            p += jump_length
+    return path
+
+
+def down_steps(path: list[int]) -> int:
+    """The model calls of a ``jump_schedule`` path: its moves down."""
+    return sum(b < a for a, b in pairwise(path))
+
+
 def _noise(z: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
     return torch.randn(z.shape, generator=generator, dtype=z.dtype, device=z.device)
 
@@ -323,6 +359,33 @@ def run_chain(
     return z
 
 
+def run_path(
+    schedule: NoiseSchedule,
+    num_steps: int | None,
+    z_T: torch.Tensor,
+    step: Step,
+    callback: Callback | None,
+    generator: torch.Generator,
+    jumps: tuple[int, int] = (1, 1),
+) -> torch.Tensor:
+    """``run_chain`` with RePaint's resampling on the chain's own levels: the path of
+    ``jump_schedule(N, *jumps)`` over the N levels of ``levels(schedule, num_steps)``, a
+    ``step`` (reported) on every move down and ``renoise`` (not reported) on every move up.
+    jumps (jump_length, 1) is the plain descent, the same draws as ``run_chain``."""
+    ascending = levels(schedule, num_steps)[-2::-1]  # position k -> level; -1 -> clean
+    path = jump_schedule(len(ascending), *jumps)
+    total, i, z = down_steps(path), 0, z_T
+    for a, b in pairwise(path):
+        t, s = (ascending[a] if a >= 0 else -1), (ascending[b] if b >= 0 else -1)
+        if b > a:
+            z = renoise(schedule, z, t, s, generator)
+            continue
+        z, pred, info = step(z, t, s)
+        report_step(callback, i, total, t, s, z, pred, info)
+        i += 1
+    return z
+
+
 def run_prior(
     schedule: NoiseSchedule,
     denoiser: Denoiser,
@@ -362,10 +425,12 @@ def run_mcg(
     params: GradientParams,
     generator: torch.Generator,
     callback: Callback | None,
+    jumps: tuple[int, int] = (1, 1),
 ) -> torch.Tensor:
     """MCG (Eq. 9) built on ``reverse``: ``mcg_step`` at every level, reported with the
-    residual and the effective alpha. Without a constraint (None or empty): ``run_prior``,
-    no gradient."""
+    residual and the effective alpha; with ``jumps`` (jump_length, jump_n_sample > 1),
+    RePaint's resampling on the same levels (``run_path``). Without a constraint (None or
+    empty): ``run_prior``, no gradient and no resampling."""
     constraint = active(constraint, z_T)
     if constraint is None:
         return run_prior(schedule, denoiser, reverse, z_T, params.num_steps, callback)
@@ -376,4 +441,6 @@ def run_mcg(
         return mcg_step(schedule, denoiser, reverse, z_t, t, s, constraint, alpha, norm,
                         generator, scale)  # fmt: skip
 
+    if jumps[1] > 1:
+        return run_path(schedule, params.num_steps, z_T, step, callback, generator, jumps)
     return run_chain(schedule, params.num_steps, z_T, step, callback)

@@ -135,16 +135,16 @@ class SamplerLaw:
 
     def run(self, name: str, params) -> tuple[np.ndarray, np.ndarray]:
         """Mean (d,) and cov (d, d) of the output of sampler ``name`` with ``params``."""
-        from relightify.inpaint import _steps, repaint
+        from relightify.inpaint import _steps
 
         if getattr(params, "norm", "squared") != "squared":
             raise ValueError("only MCG with norm='squared' is affine; no closed-form law")
         conditional = name not in ("ddpm", "ddim")
         eta = getattr(params, "eta", None) if name in ("ddim", "mcg_ddim") else None
         lv = _steps.levels(self.schedule, params.num_steps)
-        if name == "repaint":
+        if getattr(params, "jump_n_sample", 1) > 1:  # RePaint; MCG+DDIM with resampling
             asc = lv[-2::-1]
-            path = repaint.jump_schedule(len(asc), params.jump_length, params.jump_n_sample)
+            path = _steps.jump_schedule(len(asc), params.jump_length, params.jump_n_sample)
             moves = [
                 (asc[a] if a >= 0 else -1, asc[b] if b >= 0 else -1) for a, b in pairwise(path)
             ]

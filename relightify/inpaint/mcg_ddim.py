@@ -19,6 +19,12 @@ once per DDIM step: scale it with 1 / N; its best multiple depends on eta (deter
 eta = 0, want a smaller one than eta = 1, where this is strided MCG). The known latent is
 pasted forward-diffused with fresh noise at every level, as in Eq. 9b, whatever eta is.
 
+Resampling (``jump_n_sample`` > 1; off by default): RePaint's schedule of jumps (Lugmayr et
+al. 2022, Sec. 4.2 and Algorithm 1; ``_steps.jump_schedule``) walked on the DDIM levels, every
+move down an MCG+DDIM step and every move up the forward jump q(z_t | z_s), as RePaint's.
+RePaint resamples so that the unknown part can harmonise with the pasted known part; here the
+manifold-constraint gradient is kept on every step as well.
+
 Measured figures (PSNR against the step on the trained model, KL on the Gaussian, run time):
 README, "Inpainting samplers".
 """
@@ -51,14 +57,22 @@ class Params:
     reflectance_step: float = 1.0
     """Multiplier of alpha on the channels observed nowhere (the reflectance maps' latents):
     1 is Eq. 9f as written; 0 leaves them to the reverse step (``_steps.channel_step``)."""
+    jump_n_sample: int = 1
+    """RePaint's resampling on the DDIM levels (``_steps.run_path``): at every jump_length-th
+    level the chain is re-noised jump_length levels up and walked down again, jump_n_sample - 1
+    times; 1 (default) is the paper's MCG+DDIM, without resampling."""
+    jump_length: int = 10
+    """Levels of the DDIM sub-sequence per jump (used when jump_n_sample > 1)."""
 
     def __post_init__(self) -> None:
         _steps.check_num_steps(self.num_steps)
         _steps.check_eta(self.eta)
         _steps.check_gradient_params(self.step_size, self.norm, self.reflectance_step)
+        _steps.check_jumps(self.jump_length, self.jump_n_sample)
 
     def model_calls(self, schedule: NoiseSchedule) -> int:
-        return self.num_steps
+        path = _steps.jump_schedule(self.num_steps, self.jump_length, self.jump_n_sample)
+        return _steps.down_steps(path)
 
 
 def sample(
@@ -80,4 +94,6 @@ def sample(
     def reverse(z_t: torch.Tensor, t: int, s: int, pred: _steps.Prediction) -> torch.Tensor:
         return _steps.ddim_step(schedule, z_t, t, s, pred.eps, pred.z0_hat, params.eta, generator)
 
-    return _steps.run_mcg(schedule, denoiser, reverse, z_T, constraint, params, generator, callback)
+    jumps = (params.jump_length, params.jump_n_sample)
+    return _steps.run_mcg(schedule, denoiser, reverse, z_T, constraint, params, generator, callback,
+                          jumps)  # fmt: skip
