@@ -18,7 +18,9 @@ subset for fewer steps. A step between non-adjacent levels uses the betas of the
 The loops are here too, so that a sampler module holds only its Params and its reverse step:
 ``run_chain`` walks the levels with a ``Step`` and reports each through ``report_step``;
 ``run_prior`` (ddpm, ddim) and ``run_mcg`` (mcg, mcg_ddim) build that step from a ``Reverse``;
-score_sde steps with ``replacement_step``, and RePaint walks its own path with it.
+score_sde steps with ``replacement_step``; ``run_path`` walks RePaint's path of jumps
+(``jump_schedule``) with a ``Step``, RePaint's ``replacement_step`` or MCG+DDIM's resampled
+``mcg_step``.
 """
 
 from __future__ import annotations
