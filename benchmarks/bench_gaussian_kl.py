@@ -11,6 +11,7 @@ N(mu, Sigma) over all 6 dims instead. Also: the best constant MCG alpha (squared
 
     python benchmarks/bench_gaussian_kl.py                   # about 25 min on this shared CPU
     python benchmarks/bench_gaussian_kl.py --samples 20000   # about 5 min
+    python benchmarks/bench_gaussian_kl.py --with jump_n_sample   # MCG+DDIM resampled only
 """
 
 from __future__ import annotations
@@ -55,6 +56,8 @@ SETTINGS = [
     ("mcg_ddim", {"eta": 1.0}),
     ("mcg_ddim", {"step_size": 1.7 / 200, "norm": "squared"}),
     ("mcg_ddim", {"eta": 1.0, "step_size": 4 / 200, "norm": "squared"}),
+    ("mcg_ddim", {"step_size": 1.7 / 200, "norm": "squared", "jump_n_sample": 2}),
+    ("mcg_ddim", {"step_size": 1.7 / 200, "norm": "squared", "jump_n_sample": 4}),
 ]
 
 
@@ -94,6 +97,9 @@ def describe(name: str, params) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=100_000)
+    ap.add_argument("--only", default=None, help="only the settings of this algorithm")
+    ap.add_argument("--with", dest="having", default=None,
+                    help="only the settings that set this field")  # fmt: skip
     args = ap.parse_args()
     torch.set_num_threads(1)
     schedule = linear_schedule(1000)
@@ -112,6 +118,8 @@ def main() -> None:
     print(f"| algorithm | settings | KL(law ‖ exact) | KL(fitted ‖ exact), N = {args.samples:,} |")
     print("|---|---|---|---|")
     for name, over in SETTINGS:
+        if (args.only and name != args.only) or (args.having and args.having not in over):
+            continue
         params = algorithm(name).Params(**over)
         try:
             exact_text = f"{distance(name, *law.run(name, params)):.4f}"
