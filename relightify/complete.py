@@ -36,21 +36,25 @@ __all__ = ["DEFAULT_ALGORITHM", "RECOMMENDED", "Completion", "complete", "defaul
 
 DEFAULT_ALGORITHM = "mcg_ddim"
 """The completion algorithm by default, chosen on the held-out test tables (README,
-"Evaluation": its hidden texture against RePaint's, its cost, and how little its draws vary;
-RePaint's diffuse albedo is higher on average but varies widely from draw to draw;
+"Evaluation" and "Sampler-side ablation": its hidden texture against RePaint's, its cost, and
+how little its draws vary; RePaint's diffuse albedo is higher on average but varies widely
+from draw to draw, and its hidden texture is 2.7 dB lower at ±90 degrees;
 ``--algorithm repaint`` for it)."""
 
 RECOMMENDED: dict[str, dict] = {
     "repaint": {"num_steps": 100},
-    "mcg_ddim": {"reflectance_step": 2.0},
+    "mcg_ddim": {"reflectance_step": 2.0, "jump_n_sample": 4},
 }
 """Settings a sampler gets unless told otherwise, on top of its ``Params`` defaults: RePaint
 visits 100 of the 1,000 levels (910 model calls with its 10 x 10 jumps, the setting the
 evaluation measured) instead of all of them (9,640 calls); MCG+DDIM takes twice its step on
 the reflectance channels (``reflectance_step`` 2 of 0, 1, 2, 4 and 8, chosen on 8 val samples
 of ``data/compact`` by the mean margin of the three reflectance maps over the train mean maps,
-then measured on the test split: README, "Sampler-side ablation"; ``results/reflectance_step/``).
-The sampler modules keep Eq. 9 as written (1)."""
+then measured on the test split: README, "Sampler-side ablation"; ``results/reflectance_step/``)
+and resamples RePaint-style on its DDIM levels, 10 levels back 3 more times at every 10th
+(``jump_n_sample`` 4 of 1, 2 and 4: 770 model calls instead of 200; chosen on the same val
+samples by the same rule, the cost bounded by ``relightify.reconstruct``'s 60 s per photo;
+``results/resample/``). The sampler modules keep Eq. 9 as written, unresampled."""
 
 
 @dataclass

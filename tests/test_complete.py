@@ -26,7 +26,9 @@ def test_complete_equals_the_pieces_by_hand() -> None:
     torch.manual_seed(0)
     model = LatentModel.random("tiny")
     maps, observed = _problem(model)
-    params = default_params("mcg_ddim", num_steps=4, jump_length=3)  # jump_length: ignored
+    # With the recommended resampling (jump_n_sample 4): 4 levels, one resampling point at the
+    # clean end, walked 3 levels back up 3 more times: 4 + 3 * 3 = 13 model calls.
+    params = default_params("mcg_ddim", num_steps=4, jump_length=3)
     result = complete(model, maps, observed, algorithm="mcg_ddim", params=params, seed=5)
     constraint = encode_partial(model, maps, observed)
     g = torch.Generator().manual_seed(5)
@@ -40,8 +42,8 @@ def test_complete_equals_the_pieces_by_hand() -> None:
     plain = complete(model, maps, observed, algorithm="mcg_ddim", params=params, seed=5,
                      seamless=False)  # fmt: skip
     assert torch.equal(plain.maps, paste_observed(raw, maps, observed, model.map_channels))
-    assert result.model_calls == 4 and len(result.step_seconds) == 4
-    assert len(result.residuals) == 4
+    assert result.model_calls == 13 and len(result.step_seconds) == 13
+    assert len(result.residuals) == 13
     a, b = model.map_channels["texture"]
     kept = observed["texture"].bool().expand(2, b - a, -1, -1)
     assert torch.equal(result.maps[:, a:b][kept], maps[:, a:b][kept])
@@ -82,3 +84,9 @@ def test_recommended_reflectance_step_and_its_overrides() -> None:
     given = SampleConfig(out=Path("unused"), reflectance_step=0.5)
     assert _params(given, "mcg_ddim").reflectance_step == 0.5
     assert _params(SampleConfig(out=Path("unused")), "mcg_ddim").reflectance_step == 2.0
+    # and the measured resampling, which relightify.sample's RePaint options can override
+    assert sampler_module("mcg_ddim").Params().jump_n_sample == 1
+    assert default_params("mcg_ddim").jump_n_sample == 4
+    assert _params(SampleConfig(out=Path("unused")), "mcg_ddim").jump_n_sample == 4
+    assert _params(SampleConfig(out=Path("unused"), jump_n_sample=1), "mcg_ddim").jump_n_sample == 1
+    assert _params(SampleConfig(out=Path("unused")), "repaint").jump_n_sample == 10

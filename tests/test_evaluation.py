@@ -87,9 +87,10 @@ def test_sampler_overrides_are_typed_checked_and_change_the_cache_key() -> None:
     with pytest.raises(ValueError, match="none of the samplers"):
         M.parse_sampler_overrides(["step_size=4"], ["mean", "repaint"])
     # The defaults resolve to the first version's params (cached completions stay valid),
-    # except where a default changed since (MCG+DDIM's reflectance_step, 1 then): those must
+    # except where a default changed since (MCG+DDIM's reflectance_step, 1 then, and its
+    # resampling, none then): those must
     # not reuse them; nor may any other setting.
-    changed = {"mcg_ddim": {"reflectance_step": 2.0}}
+    changed = {"mcg_ddim": {"reflectance_step": 2.0, "jump_n_sample": 4}}
     for name in M.SAMPLERS:
         for quick in (False, True):
             resolved = dataclasses.asdict(M.sampler_params(name, quick, 100))
@@ -97,7 +98,7 @@ def test_sampler_overrides_are_typed_checked_and_change_the_cache_key() -> None:
             assert resolved == {**first, **changed.get(name, {})}, (name, quick)
             assert (resolved == first) == (name not in changed), (name, quick)
     assert dataclasses.asdict(params) != _first_params("mcg_ddim", False, 100)
-    one = M.sampler_params("mcg_ddim", False, 100, {"reflectance_step": 1.0})
+    one = M.sampler_params("mcg_ddim", False, 100, {"reflectance_step": 1.0, "jump_n_sample": 1})
     assert dataclasses.asdict(one) == _first_params("mcg_ddim", False, 100)
 
 
