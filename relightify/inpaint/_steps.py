@@ -16,11 +16,10 @@ subset for fewer steps. A step between non-adjacent levels uses the betas of the
 ``1 - a_t / a_s`` (Nichol and Dhariwal 2021, Sec. 4), so that one function serves both.
 
 The loops are here too, so that a sampler module holds only its Params and its reverse step:
-``run_chain`` walks the levels with a ``Step`` and reports each through ``report_step``;
-``run_prior`` (ddpm, ddim) and ``run_mcg`` (mcg, mcg_ddim) build that step from a ``Reverse``;
-score_sde steps with ``replacement_step``; ``run_path`` walks RePaint's path of jumps
-(``jump_schedule``) with a ``Step``, RePaint's ``replacement_step`` or MCG+DDIM's resampled
-``mcg_step``.
+``run_path`` walks the path of ``jump_schedule`` over the levels with a ``Step`` and reports
+each through ``report_step`` (``run_chain``: straight down, no jumps); ``run_prior`` (ddpm,
+ddim) and ``run_mcg`` (mcg, mcg_ddim, with or without resampling) build that step from a
+``Reverse``; score_sde and RePaint (with its jumps) step with ``replacement_step``.
 """
 
 from __future__ import annotations
@@ -352,13 +351,9 @@ def run_chain(
     callback: Callback | None,
 ) -> torch.Tensor:
     """The loop of a sampler that walks straight down: z_T through ``levels(schedule,
-    num_steps)``, one ``step`` from each level to the next, each reported."""
-    lv = levels(schedule, num_steps)
-    z = z_T
-    for i, (t, s) in enumerate(pairwise(lv)):
-        z, pred, info = step(z, t, s)
-        report_step(callback, i, len(lv) - 1, t, s, z, pred, info)
-    return z
+    num_steps)``, one ``step`` from each level to the next, each reported (``run_path``
+    without jumps)."""
+    return run_path(schedule, num_steps, z_T, step, callback, None)
 
 
 def run_path(
@@ -367,13 +362,13 @@ def run_path(
     z_T: torch.Tensor,
     step: Step,
     callback: Callback | None,
-    generator: torch.Generator,
+    generator: torch.Generator | None,
     jumps: tuple[int, int] = (1, 1),
 ) -> torch.Tensor:
-    """``run_chain`` with RePaint's resampling on the chain's own levels: the path of
-    ``jump_schedule(N, *jumps)`` over the N levels of ``levels(schedule, num_steps)``, a
-    ``step`` (reported) on every move down and ``renoise`` (not reported) on every move up.
-    jumps (jump_length, 1) is the plain descent, the same draws as ``run_chain``."""
+    """The loop of every sampler: the path of ``jump_schedule(N, *jumps)`` over the N levels
+    of ``levels(schedule, num_steps)``, a ``step`` (reported) on every move down and, with
+    RePaint's resampling (jump_n_sample > 1), ``renoise`` with ``generator`` (not reported) on
+    every move up. jumps (jump_length, 1) is the plain descent, ``run_chain``."""
     ascending = levels(schedule, num_steps)[-2::-1]  # position k -> level; -1 -> clean
     path = jump_schedule(len(ascending), *jumps)
     total, i, z = down_steps(path), 0, z_T
@@ -443,6 +438,4 @@ def run_mcg(
         return mcg_step(schedule, denoiser, reverse, z_t, t, s, constraint, alpha, norm,
                         generator, scale)  # fmt: skip
 
-    if jumps[1] > 1:
-        return run_path(schedule, params.num_steps, z_T, step, callback, generator, jumps)
-    return run_chain(schedule, params.num_steps, z_T, step, callback)
+    return run_path(schedule, params.num_steps, z_T, step, callback, generator, jumps)
