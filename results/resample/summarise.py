@@ -15,19 +15,12 @@ view; seconds are the sampler's per completion (``reflectance_psnr``'s ``seconds
 from __future__ import annotations
 
 import argparse
-import csv
 from pathlib import Path
 
 from evaluation.tables import mean_of
+from results.reflectance_step.summarise import CLASSICAL, YAWS, is_abs_yaw, read_rows
 
-YAWS = (0, 30, 60, 90)
-CLASSICAL = ("mean", "mirror", "biharmonic")
 MAPS = (("psnr_diffuse_albedo", "Ad"), ("psnr_specular_albedo", "As"), ("psnr_normals", "N"))
-
-
-def read_rows(path: Path) -> list[dict]:
-    with path.open(newline="") as f:
-        return list(csv.DictReader(f))
 
 
 def texture_rows(folder: Path) -> list[dict]:
@@ -36,7 +29,7 @@ def texture_rows(folder: Path) -> list[dict]:
 
 
 def hidden(rows: list[dict], method: str, yaw: int) -> float:
-    return mean_of(rows, "psnr_hidden", method=method, yaw=lambda v: abs(int(v)) == yaw)
+    return mean_of(rows, "psnr_hidden", method=method, yaw=is_abs_yaw(yaw))
 
 
 def main(argv: list[str] | None = None) -> int:
