@@ -1,6 +1,7 @@
 """Write the default set of lat-long environment maps, a contact sheet and a README.
 
     python -m envmaps.generate --out envmaps/ [--res 256] [--seed 0]
+    python -m envmaps.generate --random 200 --out data/train_envmaps   # random training maps
 
 Kinds (each map's kind begins its file name): ``sunsky`` (Mitsuba's Hosek-Wilkie sun and sky,
 baked with the sun splatted to conserve its power), ``overcast`` (CIE standard overcast sky),
@@ -29,7 +30,15 @@ from uvmaps.conventions import linear_to_srgb, luminance
 from uvmaps.figures import image_grid
 from uvmaps.image_io import atomic_path
 
-__all__ = ["GenerateConfig", "MapRecord", "MapSpec", "default_specs", "generate", "main"]
+__all__ = [
+    "GenerateConfig",
+    "MapRecord",
+    "MapSpec",
+    "default_specs",
+    "generate",
+    "main",
+    "random_specs",
+]
 
 
 @dataclass(frozen=True)
@@ -46,6 +55,10 @@ class GenerateConfig:
     """Also write contact_sheet.png (tone-mapped thumbnails)."""
     readme: bool = True
     """Also write README.md (the table of maps and how to add your own)."""
+    random: int = 0
+    """Write this many maps drawn at random from the four kinds instead of the default set
+    (:func:`random_specs`: lighting for ``datagen.render_uv --train-envmaps``, which uses them
+    for training only, so that the held-out maps stay unseen)."""
 
 
 @dataclass(frozen=True)
@@ -263,6 +276,56 @@ def default_specs() -> list[MapSpec]:
     return specs
 
 
+_RANDOM_KINDS = ("sunsky", "overcast", "studio", "interior")
+_RANDOM_STREAM = 0x52414E44  # "RAND": the parameters' stream, apart from the maps' own streams
+
+
+def _random_studio(index: int, rng: np.random.Generator) -> MapSpec:
+    """1-4 softboxes: a key light in front and up to three others anywhere around."""
+    kelvin = float(rng.choice([3200.0, 4300.0, 5000.0, 5600.0, 6500.0]))
+    boxes = [Softbox(round(rng.uniform(0, 60)), round(rng.uniform(-75, 75)),
+                     round(rng.uniform(15, 60)), round(rng.uniform(15, 60)), 1.0, kelvin,
+                     name="key")]  # fmt: skip
+    for j in range(int(rng.integers(0, 4))):
+        boxes.append(Softbox(
+            round(rng.uniform(-30, 80)), round(rng.uniform(-180, 180)),
+            round(rng.uniform(10, 60)), round(rng.uniform(10, 60)),
+            round(float(rng.uniform(0.05, 1.0)), 2),
+            float(rng.choice([kelvin, 3200.0, 6500.0])), name=f"light{j + 2}",
+        ))  # fmt: skip
+    return _studio_spec(f"studio_r{index:04d}", tuple(boxes))
+
+
+def random_specs(n: int, seed: int = 0) -> list[MapSpec]:
+    """``n`` maps whose kind and parameters are drawn at random (one generator from ``seed``;
+    map ``i`` is the same for any ``n`` > i): a kind uniformly of sun and sky (elevation 2-80
+    degrees, any azimuth, turbidity 2-8), overcast (zenith radiance 0.5-2, 5,500-8,500 K,
+    ground albedo 0.05-0.4), studio (:func:`_random_studio`) or interior (a warm or cool room
+    of a random variant, jittered by its own stream as in the default set). File stems start
+    with the kind, so ``envmaps.envmap_family`` knows them, and carry ``_r<index>``."""
+    specs = []
+    for i in range(n):
+        rng = np.random.default_rng([seed, _RANDOM_STREAM, i])
+        kind = _RANDOM_KINDS[int(rng.integers(len(_RANDOM_KINDS)))]
+        if kind == "sunsky":
+            el, az, t = int(rng.integers(2, 81)), int(rng.integers(0, 360)), int(rng.integers(2, 9))
+            spec = _sunsky_spec(el, az, t)
+            spec = dataclasses.replace(spec, name=f"sunsky_r{i:04d}_" + spec.name[len("sunsky_") :])
+        elif kind == "overcast":
+            zenith, kelvin = round(float(rng.uniform(0.5, 2.0)), 2), round(rng.uniform(5500, 8500))
+            albedo = round(float(rng.uniform(0.05, 0.4)), 2)
+            spec = dataclasses.replace(_overcast_spec(0, zenith, float(kelvin), albedo),
+                                       name=f"overcast_r{i:04d}")  # fmt: skip
+        elif kind == "studio":
+            spec = _random_studio(i, rng)
+        else:
+            tone, variant = str(rng.choice(["warm", "cool"])), int(rng.integers(1, 4))
+            spec = _interior_spec(tone, variant)
+            spec = dataclasses.replace(spec, name=f"interior_{tone}_r{i:04d}_v{variant}")
+        specs.append(spec)
+    return specs
+
+
 def map_rng(seed: int, name: str) -> np.random.Generator:
     """Each map's own random stream, from the seed and its name (independent of the order)."""
     return np.random.default_rng([seed, zlib.crc32(name.encode())])
@@ -379,14 +442,18 @@ Generated with: `{config}`
 
 
 def generate(config: GenerateConfig) -> list[MapRecord]:
-    """Write every map of :func:`default_specs`, plus the contact sheet and README."""
+    """Write every map of :func:`default_specs` (of :func:`random_specs` with ``--random``),
+    plus the contact sheet and README."""
     if config.res < 16 or config.res % 4:
         raise ValueError(f"--res must be a multiple of 4 and at least 16, got {config.res}")
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     height = config.res // 2
     records, thumbnails = [], []
-    for spec in default_specs():
+    if config.random < 0:
+        raise ValueError(f"--random must be 0 or more, got {config.random}")
+    specs = random_specs(config.random, config.seed) if config.random else default_specs()
+    for spec in specs:
         envmap, extra = spec.build(height, map_rng(config.seed, spec.name))
         write_envmap(out / f"{spec.name}.exr", envmap, half=True)
         stored = envmap.astype(np.float16).astype(np.float32)  # statistics of what was written
@@ -402,8 +469,8 @@ def generate(config: GenerateConfig) -> list[MapRecord]:
         )
         thumbnails.append((spec.name, stored))
         print(f"{spec.name}.exr  mean {records[-1].mean_radiance:.4g}  max {stored.max():.4g}")
-    if config.contact_sheet:
-        write_contact_sheet(out / "contact_sheet.png", thumbnails)
+    if config.contact_sheet:  # a random set's sheet shows its first 32 maps
+        write_contact_sheet(out / "contact_sheet.png", thumbnails[:32])
     if config.readme:
         write_readme(out / "README.md", records, config)
     return records

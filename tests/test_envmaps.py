@@ -542,3 +542,26 @@ def test_exr_header_is_half_float_zip():
         dtype = exr.channels()["RGB"].pixels.dtype
     assert dtype == np.float16
     assert compression == OpenEXR.ZIP_COMPRESSION
+
+
+def test_random_maps_are_named_by_kind_and_stable_in_n(tmp_path):
+    """``envmaps.generate --random N``: every map's family is known from its name, names are
+    unique, map i does not depend on N, and the written maps are finite, positive radiance."""
+    from envmaps import envmap_family
+    from envmaps.generate import GenerateConfig, generate, random_specs
+
+    specs = random_specs(40, seed=3)
+    names = [s.name for s in specs]
+    assert len(set(names)) == 40
+    families = {envmap_family(n) for n in names}
+    assert families == {"sun and sky", "overcast", "studio", "interior"}
+    assert [(s.name, s.params) for s in random_specs(10, seed=3)] == [
+        (s.name, s.params) for s in specs[:10]
+    ]
+    assert [s.name for s in random_specs(10, seed=4)] != names[:10]
+    records = generate(GenerateConfig(out=tmp_path, res=32, seed=3, random=4, readme=False))
+    assert [r.file for r in records] == [f"{n}.exr" for n in names[:4]]
+    for r in records:
+        env = read_envmap(tmp_path / r.file)
+        assert env.shape == (16, 32, 3) and np.isfinite(env).all() and env.min() >= 0
+        assert r.mean_radiance > 0
