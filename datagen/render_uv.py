@@ -43,7 +43,7 @@ import tyro
 from tqdm import tqdm
 
 from datagen.dataset.config import DatasetError, RenderUVConfig
-from datagen.dataset.inputs import head_front, load_envmaps, subject_names
+from datagen.dataset.inputs import head_front, load_all_envmaps, subject_names
 from datagen.dataset.pack import SCHEMA_VERSION, merge
 from datagen.dataset.plan import SamplePlan, plan_dataset
 from datagen.dataset.sample import (
@@ -242,9 +242,10 @@ def run(cfg: RenderUVConfig, progress: bool = True) -> dict:
     validate_config(cfg)
     if cfg.variant:
         os.environ["RELIGHTIFY_MITSUBA_VARIANT"] = cfg.variant
-    envmaps = load_envmaps(cfg.envmaps)
+    envmaps, train_only = load_all_envmaps(cfg)
     names, folders = subject_names(cfg)
-    plan = plan_dataset(cfg, names, sorted(envmaps))
+    shared = sorted(set(envmaps) - set(train_only))
+    plan = plan_dataset(cfg, names, shared, train_only)
     _check_camera(cfg, folders)
     _check_out(cfg)
     _warn_map_reuse(cfg, plan)

@@ -249,3 +249,49 @@ def test_envmap_split_by_family_holds_out_every_family() -> None:
     # The split follows the seed, not the listing order.
     again = plan_dataset(RenderUVConfig(), subjects, names[::-1]).envmap_split
     assert again == split
+
+
+def test_train_envmaps_light_training_samples_only(
+    reference: Path, envdir: Path, tmp_path: Path
+) -> None:
+    """--train-envmaps: the extra maps light training samples and nothing else; every val and
+    test sample is the same, byte for byte, as without them; the config of a dataset made
+    without the option is unchanged (so its dataset sha256 is)."""
+    from envmaps.io import read_envmap
+
+    extra = tmp_path / "extra"
+    extra.mkdir()
+    for i, path in enumerate(list_envmaps(envdir)[:3]):  # copies under new names, rolled
+        write_exr(extra / f"rand_{i}.exr", np.roll(read_envmap(path), 7 * (i + 1), axis=1))
+    out = tmp_path / "ds"
+    run(_cfg(out, envdir, "--train-envmaps", str(extra), "--num-subjects", "12"), progress=False)
+    base = tmp_path / "base"
+    run(_cfg(base, envdir, "--num-subjects", "12"), progress=False)
+    m = json.loads((out / "manifest.json").read_text())
+    b = json.loads((base / "manifest.json").read_text())
+    assert m["config"]["train_envmaps"] == str(extra) and "train_envmaps" not in b["config"]
+    assert sorted(m["splits"]["train"]["envmaps"]) == sorted(
+        b["splits"]["train"]["envmaps"] + [f"rand_{i}.exr" for i in range(3)]
+    )
+    used = {r["envmap"] for r in m["samples"] if r["split"] == "train"}
+    assert used & {f"rand_{i}.exr" for i in range(3)}
+    new, old = _maps(out), _maps(base)
+    for r in b["samples"]:
+        if r["split"] == "train":
+            continue
+        assert next(x for x in m["samples"] if x["id"] == r["id"]) == r
+        files = [k for k in old if k.startswith(r["id"] + "/")]
+        assert files and all(new[k] == old[k] for k in files)
+    for s in ("val", "test"):
+        assert np.array_equal(np.load(out / "packed" / f"{s}.npy"),
+                              np.load(base / "packed" / f"{s}.npy"))  # fmt: skip
+    clash = tmp_path / "clash"
+    clash.mkdir()
+    name = list_envmaps(envdir)[0].name
+    (clash / name).write_bytes((envdir / name).read_bytes())
+    args = ["--envmaps", str(envdir), "--out", str(tmp_path / "no"), *TINY,
+            "--train-envmaps", str(clash)]  # fmt: skip
+    proc = subprocess.run([sys.executable, "-m", "datagen.render_uv", *args], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert proc.returncode == 2 and name in proc.stderr, proc.stderr
+    assert not (tmp_path / "no").exists()

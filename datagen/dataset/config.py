@@ -56,10 +56,16 @@ class RenderUVConfig:
     """Mitsuba variant override, e.g. llvm_ad_rgb or cuda_ad_rgb (default: automatic)."""
     camera_distance: float = 0.6
     """Distance of the frontal camera for --view camera, metres."""
+    train_envmaps: Path | None = None
+    """A second folder of maps that light training samples only (``python -m envmaps.generate
+    --random N``): added to the train split's maps after --envmaps is split, so val and test
+    keep the same held-out maps and samples. File names must differ from --envmaps'."""
 
     def content(self) -> dict:
         """The settings that determine the dataset's bytes (not shard, workers, variant)."""
         skip = {"shard", "workers", "variant", "out"}
+        if self.train_envmaps is None:  # left out, so datasets made before keep their bytes
+            skip.add("train_envmaps")
         return {
             k: (str(v) if isinstance(v, Path) else list(v) if isinstance(v, tuple) else v)
             for k, v in dataclasses.asdict(self).items()

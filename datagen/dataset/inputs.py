@@ -11,7 +11,15 @@ from datagen.subjects import Subject, list_subjects, load_subject
 from envmaps.io import EnvmapError, list_envmaps, read_envmap
 from envmaps.latlong import mean_radiance
 
-__all__ = ["MIN_MEAN_RADIANCE", "byo_subject", "head_front", "load_envmaps", "subject_names"]
+__all__ = [
+    "MIN_MEAN_RADIANCE",
+    "byo_subject",
+    "envmap_file",
+    "head_front",
+    "load_all_envmaps",
+    "load_envmaps",
+    "subject_names",
+]
 
 MIN_MEAN_RADIANCE = 1e-12
 """A map darker than this (mean radiance) cannot be normalised: it is refused as black."""
@@ -30,6 +38,31 @@ def load_envmaps(folder: Path) -> dict[str, np.ndarray]:
             )
         maps[path.name] = env
     return maps
+
+
+def load_all_envmaps(cfg: RenderUVConfig) -> tuple[dict[str, np.ndarray], list[str]]:
+    """The maps of --envmaps and of --train-envmaps (one dict), and the names of the latter."""
+    maps = load_envmaps(cfg.envmaps)
+    if cfg.train_envmaps is None:
+        return maps, []
+    if Path(cfg.train_envmaps).resolve() == Path(cfg.envmaps).resolve():
+        raise DatasetError(f"--train-envmaps {cfg.train_envmaps} is the --envmaps folder")
+    extra = load_envmaps(cfg.train_envmaps)
+    both = sorted(set(maps) & set(extra))
+    if both:
+        raise DatasetError(
+            f"--train-envmaps {cfg.train_envmaps}: {len(both)} file name(s) also in --envmaps "
+            f"{cfg.envmaps} (first: {both[0]}); a sample names its map by file name"
+        )
+    return {**maps, **extra}, sorted(extra)
+
+
+def envmap_file(cfg: RenderUVConfig, name: str) -> Path:
+    """The file of the map a sample names: in --envmaps, else in --train-envmaps."""
+    path = Path(cfg.envmaps) / name
+    if cfg.train_envmaps is not None and not path.is_file():
+        return Path(cfg.train_envmaps) / name
+    return path
 
 
 def head_front(cfg: RenderUVConfig, folders: dict[str, Path]) -> tuple[float, str]:

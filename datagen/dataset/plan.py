@@ -95,8 +95,13 @@ def _assign_by_family(names: list[str], fractions, rng: np.random.Generator) -> 
     return {split: sorted(v) for split, v in out.items()}
 
 
-def plan_dataset(cfg: RenderUVConfig, subjects: list[str], envmaps: list[str]) -> Plan:
-    """Splits and every sample's envmap, rotation, exposure and seed: a pure function."""
+def plan_dataset(
+    cfg: RenderUVConfig, subjects: list[str], envmaps: list[str], train_only: list[str] = ()
+) -> Plan:
+    """Splits and every sample's envmap, rotation, exposure and seed: a pure function.
+
+    ``envmaps`` are split between train, val and test; ``train_only`` maps (--train-envmaps)
+    join the train split's afterwards, so that val and test samples do not change with them."""
     by_split = _assign(subjects, cfg.split, rng(cfg.seed, SPLIT_SUBJECTS))
     subject_split = {s: split for split, names in by_split.items() for s in names}
     assign = _assign_by_family if cfg.split_envmaps == "family" else _assign
@@ -104,6 +109,8 @@ def plan_dataset(cfg: RenderUVConfig, subjects: list[str], envmaps: list[str]) -
     shared = any(by_split[s] and not env_split[s] for s in SPLITS)
     if shared:  # too few maps to keep the splits' lighting apart: all splits share all maps
         env_split = {s: sorted(envmaps) for s in SPLITS}
+    if train_only:
+        env_split["train"] = sorted([*env_split["train"], *train_only])
     plan = Plan(subjects, subject_split, env_split, shared)
     for si, name in enumerate(subjects):
         split = subject_split[name]

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from datagen.dataset.config import DatasetError, RenderUVConfig
-from datagen.dataset.inputs import byo_subject
+from datagen.dataset.inputs import byo_subject, envmap_file
 from datagen.dataset.plan import FACE, SKIN, SamplePlan, rng
 from datagen.default_faces import FaceGenerator
 from datagen.subjects import Subject
@@ -212,7 +212,7 @@ def render_subject(cfg: RenderUVConfig, index: int, name: str, folders: dict[str
     env_cache: dict[str, tuple[np.ndarray, float]] = {}
     for s in todo:
         if s.envmap not in env_cache:
-            env = read_envmap(cfg.envmaps / s.envmap)
+            env = read_envmap(envmap_file(cfg, s.envmap))
             scale = 1.0 / max(mean_radiance(env), 1e-12)
             env_cache[s.envmap] = (env * np.float32(scale), scale)
         env, scale = env_cache[s.envmap]
