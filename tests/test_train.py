@@ -101,6 +101,53 @@ def test_diffusion_accepts_its_dataset_merged_again_and_refuses_another(ae_run, 
         train(diff_cfg(restamped, ae_run, tmp_path / "ldm2", steps=1, checkpoint_every=1))
 
 
+def test_init_from_fine_tunes_a_whole_model_on_another_dataset(ae_run, dataset, tmp_path):
+    """--init-from: the model's autoencoders and scale factors are kept bit for bit, and the
+    UNet starts from its weights: after one AdamW step (whose update is at most lr per weight,
+    m / sqrt(v) = g / |g| on the first step) no weight moved further than lr, while a fresh
+    UNet (of another seed) is far from it; the metadata names the model and both datasets."""
+    from relightify.checkpoint import file_sha256
+
+    source = tmp_path / "ldm"
+    train(diff_cfg(dataset, ae_run, source, steps=4, checkpoint_every=4))
+    other = write_packed_dataset(tmp_path / "other", res=16, counts=(12, 4, 4), seed=5)
+    assert dataset_sha256(other) != dataset_sha256(dataset)
+    lr = 1e-4
+    out = tmp_path / "tuned"
+    train(diff_cfg(other, tmp_path / "unused", out, steps=1, checkpoint_every=1, lr=lr,
+                   warmup_steps=1, init_from=source / "model.safetensors"))  # fmt: skip
+    a, b = LatentModel.from_checkpoint(source), LatentModel.from_checkpoint(out)
+    assert b.scale_factors == a.scale_factors
+    for (name, x), (_, y) in zip(a.autoencoders.state_dict().items(),
+                                 b.autoencoders.state_dict().items(), strict=True):  # fmt: skip
+        assert torch.equal(x, y), name
+    moved = [
+        float((y - x).abs().max())
+        for x, y in zip(a.unet.state_dict().values(), b.unet.state_dict().values(), strict=True)
+    ]
+    assert 0 < max(moved) <= lr * 1.001
+    fresh = tmp_path / "fresh"
+    train(
+        diff_cfg(dataset, ae_run, fresh, steps=1, checkpoint_every=1, lr=lr, warmup_steps=1, seed=1)
+    )  # another initialisation
+    c = LatentModel.from_checkpoint(fresh)
+    far = max(
+        float((y - x).abs().max())
+        for x, y in zip(a.unet.state_dict().values(), c.unet.state_dict().values(), strict=True)
+    )
+    assert far > 100 * lr
+    assert b.meta["dataset_sha256"] == dataset_sha256(other)
+    assert b.meta["init_from"] == {
+        "sha256": file_sha256(source / "model.safetensors"),
+        "dataset_sha256": dataset_sha256(dataset),
+        "manifest_sha256": manifest_sha256(dataset),
+        "step": 4,
+    }
+    with pytest.raises(CheckpointError):
+        train(diff_cfg(other, ae_run, tmp_path / "bad", steps=1, checkpoint_every=1,
+                       init_from=ae_run / "autoencoders.safetensors"))  # fmt: skip
+
+
 def test_lr_schedule_and_batches_are_pure_functions_of_the_step():
     assert lr_factor(0, 100, 10, 0.1) == pytest.approx(0.1)
     assert lr_factor(9, 100, 10, 0.1) == pytest.approx(1.0)

@@ -18,6 +18,7 @@ once too, and each training sample's z_0 is its mirror's latents with that proba
 from __future__ import annotations
 
 import copy
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -64,6 +65,11 @@ class DiffusionTrainConfig(TrainCommon):
     """(t, eps) draws per val sample for the validation loss."""
     stats_batch: int = 32
     """Batch size of encoding and validation (no effect on training)."""
+    init_from: Path | None = None
+    """Fine-tune a whole model (its ``model.safetensors``): the UNet starts from its weights,
+    and its autoencoders and latent scale factors are used instead of --autoencoders. --data
+    may be another dataset than the model's (e.g. more lighting); the model's file and dataset
+    hashes are recorded under ``init_from`` in the metadata."""
 
 
 @torch.no_grad()
@@ -114,16 +120,21 @@ class DiffusionStage:
         self.cfg, self.rt, self.manifest_sha256 = cfg, rt, manifest_sha256
         self.dataset_meta = dataset_meta(manifest_sha256, dataset_sha256)
         preset = get_preset(cfg.preset)
-        ae_path = cfg.autoencoders
-        ae_path = ae_path / "autoencoders.safetensors" if ae_path.is_dir() else ae_path
-        self.autoencoders, self.ae_meta = Autoencoders.from_checkpoint(ae_path)
+        init = None
+        if cfg.init_from is not None:
+            init = self._load_init(cfg.init_from)
+            ae_path = cfg.init_from
+        else:
+            ae_path = cfg.autoencoders
+            ae_path = ae_path / "autoencoders.safetensors" if ae_path.is_dir() else ae_path
+            self.autoencoders, self.ae_meta = Autoencoders.from_checkpoint(ae_path)
+            self.ae_sha256 = file_sha256(ae_path)
+            problem = dataset_mismatch(self.ae_meta, self.dataset_meta)
+            if problem is not None:
+                raise CheckpointError(
+                    f"{ae_path}: trained on another dataset than {cfg.data} ({problem})"
+                )
         self.autoencoders.to(rt.device)
-        self.ae_sha256 = file_sha256(ae_path)
-        problem = dataset_mismatch(self.ae_meta, self.dataset_meta)
-        if problem is not None:
-            raise CheckpointError(
-                f"{ae_path}: trained on another dataset than {cfg.data} ({problem})"
-            )
         if self.autoencoders.res != preset.res:
             raise CheckpointError(
                 f"{ae_path}: autoencoders for {self.autoencoders.res} px maps, preset "
@@ -144,7 +155,10 @@ class DiffusionStage:
                                   rt.device)  # fmt: skip
         shape = self.autoencoders.latent_shape
         self.unet_arch = unet_kwargs(preset.unet, shape[0], shape[1])
-        self.unet = build_unet(self.unet_arch, seed=cfg.seed).to(rt.device).train()
+        self.unet = build_unet(self.unet_arch, seed=cfg.seed)
+        if init is not None:
+            self._start_from(init, cfg.init_from)
+        self.unet = self.unet.to(rt.device).train()
         self.wrapped = rt.wrap(self.unet)
         opt = torch.optim.AdamW(self.unet.parameters(), lr=cfg.lr, betas=cfg.betas,
                                 weight_decay=cfg.weight_decay)  # fmt: skip
@@ -156,6 +170,40 @@ class DiffusionStage:
         self.base_lrs = {"unet": cfg.lr}
         self.loss_columns = ["loss"]
         self.model_file, self.best_metric = "model.safetensors", "val_loss"
+        if init is None:
+            self.init_meta = {}
+
+    def _load_init(self, path: Path) -> LatentModel:
+        """The model to fine-tune; its autoencoders (and their metadata) become this run's."""
+        model = LatentModel.from_checkpoint(path)
+        meta = model.meta
+        self.autoencoders = model.autoencoders
+        self.ae_meta = {"val": meta.get("autoencoders_val", {}),
+                        "latent_stats": meta.get("autoencoders_latent_stats", {}),
+                        "config": meta.get("autoencoders_config", {})}  # fmt: skip
+        self.ae_sha256 = meta.get("autoencoders_sha256", "")
+        self.init_meta = {"init_from": {
+            "sha256": file_sha256(path),
+            "dataset_sha256": meta.get("dataset_sha256"),
+            "manifest_sha256": meta.get("manifest_sha256"),
+            "step": meta.get("step"),
+        }}  # fmt: skip
+        return model
+
+    def _start_from(self, model: LatentModel, path: Path) -> None:
+        """Copy ``model``'s UNet into this run's, after checking that they are alike."""
+        if json.loads(json.dumps(model.unet_arch)) != json.loads(json.dumps(self.unet_arch)):
+            raise CheckpointError(
+                f"--init-from {path}: its UNet ({model.unet_arch}) is not the preset "
+                f"{self.cfg.preset!r}'s ({self.unet_arch})"
+            )
+        if model.schedule_spec != self.schedule_spec or model.unet_output != self.cfg.unet_output:
+            raise CheckpointError(
+                f"--init-from {path}: its schedule {model.schedule_spec} and UNet output "
+                f"{model.unet_output!r} differ from this run's {self.schedule_spec} and "
+                f"{self.cfg.unet_output!r}"
+            )
+        self.unet.load_state_dict(model.unet.state_dict())
 
     def train_step(self, step: int) -> dict[str, float]:
         cfg, rt = self.cfg, self.rt
@@ -214,6 +262,6 @@ class DiffusionStage:
              "autoencoders_val": self.ae_meta.get("val", {}),
              "autoencoders_latent_stats": self.ae_meta.get("latent_stats", {}),
              "autoencoders_config": self.ae_meta.get("config", {}),
-             "autoencoders_sha256": self.ae_sha256},
+             "autoencoders_sha256": self.ae_sha256, **self.init_meta},
         )  # fmt: skip
         return val
