@@ -3,7 +3,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.setup-stamp
 
-.PHONY: setup demo demo-bake dataset-compact train-compact train-compact-long test test-slow lint format bench envmaps face-model clean
+.PHONY: setup demo demo-bake dataset-compact train-compact train-compact-long dataset-compact-lights train-compact-lights test test-slow lint format bench envmaps face-model clean
 
 $(STAMP): pyproject.toml scripts/setup.sh
 	bash scripts/setup.sh
@@ -28,6 +28,16 @@ train-compact: $(STAMP)
 # checkpoints/compact_long (README, "Training the latent diffusion model").
 train-compact-long: $(STAMP)
 	LDM=out/compact_ldm_long DIFFUSION_STEPS=6000 bash scripts/train_compact.sh
+
+# More training lighting: 200 random maps that light training samples only (val and test are
+# data/compact's, byte for byte), and compact_long's UNet fine-tuned on them for 3,000 steps
+# into out/ft_lights/ (not shipped: no measurable gain; results/lights/README.md).
+dataset-compact-lights: $(STAMP)
+	$(PY) -m envmaps.generate --random 200 --out data/train_envmaps
+	$(PY) -m datagen.render_uv --envmaps envmaps/ --train-envmaps data/train_envmaps --out data/compact_lights --num-subjects 800 --res 64 --workers 2
+
+train-compact-lights: dataset-compact-lights
+	$(PY) -m relightify.train diffusion --data data/compact_lights --init-from checkpoints/compact_long/model.safetensors --out out/ft_lights --threads 2 --mirror-augment 0.5 --steps 3000 --lr 2.5e-4 --checkpoint-every 500
 
 # A single UV-space render of one default face (seconds), into out/demo/.
 demo-bake: $(STAMP)
