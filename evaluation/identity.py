@@ -270,16 +270,11 @@ def run(cfg: IdentityConfig) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from uvmaps.cli import cli_main
-
-    def show(cfg: IdentityConfig) -> Path:
-        out = run(cfg)
-        print((out / "table.md").read_text())
-        return out
+    from uvmaps.cli import table_main
 
     errors = (ValueError, OSError, LandmarkError)
-    return cli_main("evaluation.identity", IdentityConfig, show, lambda _c, out: f"wrote {out}/",
-                    errors, argv, __doc__.splitlines()[0])  # fmt: skip
+    return table_main("evaluation.identity", IdentityConfig, run, errors, argv,
+                      __doc__.splitlines()[0])  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -484,15 +484,10 @@ def run(cfg: RelitConfig) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from uvmaps.cli import cli_main
+    from uvmaps.cli import table_main
 
-    def run_and_show(cfg: RelitConfig) -> Path:
-        out = run(cfg)
-        print((out / "table.md").read_text())
-        return out
-
-    return cli_main("evaluation.relit", RelitConfig, run_and_show, lambda _c, out: f"wrote {out}/",
-                    (ValueError, OSError), argv, __doc__.splitlines()[0])  # fmt: skip
+    return table_main("evaluation.relit", RelitConfig, run, (ValueError, OSError), argv,
+                      __doc__.splitlines()[0])  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -31,3 +31,17 @@ def test_invocation_names_the_running_command_and_the_checkout(capsys) -> None:
     assert capsys.readouterr().out.strip() == "pkg.cmd: n=3"
     assert cli.cli_main("pkg.cmd", _Config, run, str, (ValueError,), ["--n", "-1"]) == 2
     assert capsys.readouterr().err.strip() == "pkg.cmd: error: --n must not be negative"
+
+
+def test_table_main_prints_the_table_then_the_folder(tmp_path, capsys) -> None:
+    def run(cfg: _Config):
+        if cfg.n < 0:
+            raise ValueError("--n must not be negative")
+        (tmp_path / "table.md").write_text(f"| n |\n|---|\n| {cfg.n} |\n")
+        return tmp_path
+
+    assert cli.table_main("pkg.cmd", _Config, run, (ValueError,), ["--n", "4"]) == 0
+    out = capsys.readouterr().out
+    assert out == f"| n |\n|---|\n| 4 |\n\npkg.cmd: wrote {tmp_path}/\n"
+    assert cli.table_main("pkg.cmd", _Config, run, (ValueError,), ["--n", "-1"]) == 2
+    assert "pkg.cmd: error: --n must not be negative" in capsys.readouterr().err

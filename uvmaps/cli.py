@@ -12,7 +12,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-__all__ = ["cli_main", "invocation", "jsonable", "write_config"]
+__all__ = ["cli_main", "invocation", "jsonable", "table_main", "write_config"]
 
 _command: list[str] | None = None  # the command line cli_main is running, for invocation()
 
@@ -84,3 +84,23 @@ def cli_main(
         return 2
     print(f"{name}: {report(cfg, result)}")
     return 0
+
+
+def table_main(
+    name: str,
+    config_type: type,
+    run: Callable[[Any], Path],
+    errors: tuple[type[BaseException], ...],
+    argv: list[str] | None = None,
+    description: str | None = None,
+) -> int:
+    """``cli_main`` for a command whose ``run(cfg)`` returns its output folder: prints the
+    folder's ``table.md``, then ``name: wrote <folder>/``."""
+
+    def show(cfg) -> Path:
+        out = run(cfg)
+        print((Path(out) / "table.md").read_text())
+        return out
+
+    return cli_main(name, config_type, show, lambda _c, out: f"wrote {out}/", errors, argv,
+                    description)  # fmt: skip
