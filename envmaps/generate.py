@@ -446,12 +446,12 @@ def generate(config: GenerateConfig) -> list[MapRecord]:
     plus the contact sheet and README."""
     if config.res < 16 or config.res % 4:
         raise ValueError(f"--res must be a multiple of 4 and at least 16, got {config.res}")
+    if config.random < 0:
+        raise ValueError(f"--random must be 0 or more, got {config.random}")
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     height = config.res // 2
     records, thumbnails = [], []
-    if config.random < 0:
-        raise ValueError(f"--random must be 0 or more, got {config.random}")
     specs = random_specs(config.random, config.seed) if config.random else default_specs()
     for spec in specs:
         envmap, extra = spec.build(height, map_rng(config.seed, spec.name))

@@ -565,3 +565,6 @@ def test_random_maps_are_named_by_kind_and_stable_in_n(tmp_path):
         env = read_envmap(tmp_path / r.file)
         assert env.shape == (16, 32, 3) and np.isfinite(env).all() and env.min() >= 0
         assert r.mean_radiance > 0
+    with pytest.raises(ValueError, match="--random"):
+        generate(GenerateConfig(out=tmp_path / "bad", res=32, random=-1))
+    assert not (tmp_path / "bad").exists()
