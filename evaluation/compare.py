@@ -127,7 +127,7 @@ def _side(folders: list[Path], method: str) -> tuple[dict[str, dict[str, float]]
     number of draws that have it."""
     draws = [sample_values(read_runs(f, method)) for f in folders]
     out: dict[str, dict[str, float]] = {}
-    counts = {m: sum(m in d for d in draws) for d in draws for m in d}
+    counts = {m: sum(m in d for d in draws) for m in set().union(*draws)}
     for measure in counts:
         samples = {s for d in draws for s in d.get(measure, {})}
         out[measure] = {

@@ -120,7 +120,7 @@ class DiffusionStage:
         self.cfg, self.rt, self.manifest_sha256 = cfg, rt, manifest_sha256
         self.dataset_meta = dataset_meta(manifest_sha256, dataset_sha256)
         preset = get_preset(cfg.preset)
-        init = None
+        init, self.init_meta = None, {}
         if cfg.init_from is not None:
             init = self._load_init(cfg.init_from)
             ae_path = cfg.init_from
@@ -170,8 +170,6 @@ class DiffusionStage:
         self.base_lrs = {"unet": cfg.lr}
         self.loss_columns = ["loss"]
         self.model_file, self.best_metric = "model.safetensors", "val_loss"
-        if init is None:
-            self.init_meta = {}
 
     def _load_init(self, path: Path) -> LatentModel:
         """The model to fine-tune; its autoencoders (and their metadata) become this run's."""
