@@ -59,6 +59,9 @@ def resolve(cfg: AutoencoderTrainConfig | DiffusionTrainConfig):
     if not 0.0 <= cfg.mirror_augment <= 1.0:
         raise ValueError(f"--mirror-augment must be a probability in [0, 1], got "
                          f"{cfg.mirror_augment}")  # fmt: skip
+    if not ae and (cfg.autoencoders is None) == (cfg.init_from is None):
+        raise ValueError("give the autoencoders to train on with --autoencoders, or a whole "
+                         "model to fine-tune with --init-from (not both)")  # fmt: skip
     if cfg.threads is not None and cfg.threads < 1:
         raise ValueError(f"--threads must be positive, got {cfg.threads}")
     check_device(cfg.device)

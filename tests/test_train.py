@@ -114,7 +114,7 @@ def test_init_from_fine_tunes_a_whole_model_on_another_dataset(ae_run, dataset, 
     assert dataset_sha256(other) != dataset_sha256(dataset)
     lr = 1e-4
     out = tmp_path / "tuned"
-    train(diff_cfg(other, tmp_path / "unused", out, steps=1, checkpoint_every=1, lr=lr,
+    train(diff_cfg(other, None, out, steps=1, checkpoint_every=1, lr=lr,
                    warmup_steps=1, init_from=source / "model.safetensors"))  # fmt: skip
     a, b = LatentModel.from_checkpoint(source), LatentModel.from_checkpoint(out)
     assert b.scale_factors == a.scale_factors
@@ -143,9 +143,20 @@ def test_init_from_fine_tunes_a_whole_model_on_another_dataset(ae_run, dataset, 
         "manifest_sha256": manifest_sha256(dataset),
         "step": 4,
     }
+    assert json.loads((out / "config.json").read_text())["autoencoders"] is None
     with pytest.raises(CheckpointError):
-        train(diff_cfg(other, ae_run, tmp_path / "bad", steps=1, checkpoint_every=1,
+        train(diff_cfg(other, None, tmp_path / "bad", steps=1, checkpoint_every=1,
                        init_from=ae_run / "autoencoders.safetensors"))  # fmt: skip
+
+
+@pytest.mark.parametrize("both", [True, False])
+def test_diffusion_needs_exactly_one_of_autoencoders_and_init_from(dataset, tmp_path, both):
+    """Neither --autoencoders nor --init-from, or both: refused before anything is written."""
+    cfg = diff_cfg(dataset, tmp_path / "ae" if both else None, tmp_path / "ldm", steps=1,
+                   init_from=tmp_path / "model.safetensors" if both else None)  # fmt: skip
+    with pytest.raises(ValueError, match=r"--autoencoders.*--init-from"):
+        train(cfg)
+    assert not (tmp_path / "ldm").exists()
 
 
 def test_lr_schedule_and_batches_are_pure_functions_of_the_step():

@@ -63,7 +63,7 @@ def ae_cfg(data: Path, out: Path, **kw) -> AutoencoderTrainConfig:
     return AutoencoderTrainConfig(data=data, out=out, **kw)
 
 
-def diff_cfg(data: Path, aes: Path, out: Path, **kw) -> DiffusionTrainConfig:
+def diff_cfg(data: Path, aes: Path | None, out: Path, **kw) -> DiffusionTrainConfig:
     kw = {"preset": "tiny", "threads": 1, "progress": False, "log_every": 2, **kw}
     return DiffusionTrainConfig(data=data, autoencoders=aes, out=out, **kw)
 
@@ -76,7 +76,7 @@ def cli_args(cfg) -> list[str]:
     for name in ("steps", "batch_size", "checkpoint_every"):
         if getattr(cfg, name) is not None:
             args += [f"--{name.replace('_', '-')}", str(getattr(cfg, name))]
-    if stage == "diffusion":
+    if stage == "diffusion" and cfg.autoencoders is not None:
         args += ["--autoencoders", str(cfg.autoencoders)]
     return args
 

@@ -51,8 +51,9 @@ _NOISE_STREAM, _VAL_STREAM = 2, 3
 class DiffusionTrainConfig(TrainCommon):
     """``python -m relightify.train diffusion``: train the latent UNet."""
 
-    autoencoders: Path = Path("out/autoencoders")
-    """The autoencoders' run folder (or its autoencoders.safetensors)."""
+    autoencoders: Path | None = None
+    """The autoencoders' run folder (or its autoencoders.safetensors); required unless
+    --init-from gives them."""
     out: Path = Path("out/diffusion")
     """Run folder (config.json, model.safetensors, train_state.safetensors, logs)."""
     betas: tuple[float, float] = (0.9, 0.999)
@@ -67,9 +68,9 @@ class DiffusionTrainConfig(TrainCommon):
     """Batch size of encoding and validation (no effect on training)."""
     init_from: Path | None = None
     """Fine-tune a whole model (its ``model.safetensors``): the UNet starts from its weights,
-    and its autoencoders and latent scale factors are used instead of --autoencoders. --data
-    may be another dataset than the model's (e.g. more lighting); the model's file and dataset
-    hashes are recorded under ``init_from`` in the metadata."""
+    and its autoencoders and latent scale factors are used (so --autoencoders is not given).
+    --data may be another dataset than the model's (e.g. more lighting); the model's file and
+    dataset hashes are recorded under ``init_from`` in the metadata."""
 
 
 @torch.no_grad()
