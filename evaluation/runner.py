@@ -14,6 +14,7 @@ atomically, so a killed run resumes per sample and method.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import hashlib
 import json
 import math
@@ -43,6 +44,7 @@ __all__ = [
     "EvalConfig",
     "batch_of",
     "command_main",
+    "config_of_run",
     "evaluate",
     "metrics_rows",
     "read_fits",
@@ -318,6 +320,23 @@ class Evaluation:
         }
         write_cached(path, record, seed)
         return record
+
+
+def config_of_run(folder: Path) -> EvalConfig:
+    """The ``EvalConfig`` that made the evaluation run ``folder``, rebuilt from its
+    ``config.json`` (its ``out`` pointed nowhere and no progress bar), so that an analysis can
+    read the same samples, inputs and cached completions back (``Evaluation(cfg)``)."""
+    saved = json.loads((Path(folder) / "config.json").read_text())
+    fields = {f.name for f in dataclasses.fields(EvalConfig)}
+    kw = {k: v for k, v in saved.items() if k in fields and k not in ("out", "command")}
+    for name in ("data", "cache", "checkpoint", "uvdb"):
+        if kw.get(name) is not None:
+            kw[name] = Path(kw[name])
+    for name in ("ids", "methods", "sampler_param", "yaws"):
+        if name in kw:
+            kw[name] = tuple(kw[name])
+    kw["exclude_train_of"] = tuple(Path(p) for p in kw.get("exclude_train_of", ()))
+    return EvalConfig(**{**kw, "out": Path("/nonexistent"), "progress": False})
 
 
 def read_cached(path: Path, seed: int) -> dict[str, np.ndarray] | None:

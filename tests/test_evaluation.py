@@ -432,3 +432,20 @@ def test_cached_completions_are_reused_only_with_their_seed(tmp_path: Path) -> N
     assert read_cached(path, 8) is None  # the sample sat elsewhere in another run's --ids
     np.savez_compressed(path, maps=maps)  # written before the seed was recorded
     assert np.array_equal(read_cached(path, 8)["maps"], maps)
+
+
+def test_config_of_run_rebuilds_the_run_config_from_its_json(tmp_path: Path) -> None:
+    from evaluation.reflectance_psnr import ReflectanceConfig
+    from evaluation.runner import EvalConfig, config_of_run
+    from uvmaps.cli import write_config
+
+    cfg = ReflectanceConfig(
+        data=tmp_path / "data", ids=("face_0001_00", "face_0002_01"), methods=("mean", "mcg_ddim"),
+        yaws=(0, 30), seed=3, sampler_param=("mcg_ddim.jump_n_sample=2",), uvdb=tmp_path / "u",
+        exclude_train_of=(tmp_path / "old",), out=tmp_path / "run", yaw=30,
+    )  # fmt: skip
+    write_config(tmp_path / "config.json", cfg)
+    rebuilt = config_of_run(tmp_path)
+    fields = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(EvalConfig)}
+    assert type(rebuilt) is EvalConfig
+    assert rebuilt == EvalConfig(**{**fields, "out": Path("/nonexistent"), "progress": False})

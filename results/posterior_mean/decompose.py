@@ -19,8 +19,6 @@ a run whose completions are not cached is refused (nothing is computed).
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import json
 from pathlib import Path
 
 import numpy as np
@@ -29,22 +27,13 @@ import numpy as np
 def run_errors(folder: Path, method: str) -> dict[int, list[tuple[float, float]]]:
     """{|yaw|: [(MSE, level part of the MSE) per sample and signed yaw]} of ``method`` in the
     evaluation run ``folder`` (its ``config.json``), from the cached completions."""
-    from evaluation.runner import EvalConfig, Evaluation, read_cached
+    from evaluation.runner import Evaluation, config_of_run, read_cached
     from uvmaps.conventions import MAP_CHANNELS
 
-    saved = json.loads((folder / "config.json").read_text())
-    fields = {f.name for f in dataclasses.fields(EvalConfig)}
-    kw = {k: v for k, v in saved.items() if k in fields and k not in ("out", "command")}
-    for name in ("data", "cache", "checkpoint"):
-        if kw.get(name) is not None:
-            kw[name] = Path(kw[name])
-    for name in ("ids", "methods", "sampler_param", "yaws", "exclude_train_of"):
-        if name in kw:
-            kw[name] = tuple(kw[name])
-    if method not in kw["methods"]:
-        raise SystemExit(f"{folder}: no method {method!r} (it has {', '.join(kw['methods'])})")
+    cfg = config_of_run(folder)
+    if method not in cfg.methods:
+        raise SystemExit(f"{folder}: no method {method!r} (it has {', '.join(cfg.methods)})")
     # all of the run's methods: their cache keys depend on whether the model was loaded
-    cfg = EvalConfig(**{**kw, "out": Path("/nonexistent"), "progress": False})
     ev = Evaluation(cfg)
     t = slice(*MAP_CHANNELS["texture"])
     out: dict[int, list[tuple[float, float]]] = {}

@@ -1,0 +1,236 @@
+"""How far the texture predicts each reflectance map beyond the train mean maps (issue 12, 1b).
+
+    .venv/bin/python -m results.issue12.regression_ceiling > results/issue12/regression_ceiling.md
+
+Goal 1b asks the prior's reflectance to beat the train split's mean maps by 3 / 1 / 1 dB
+(diffuse albedo, specular albedo, normals). This script asks how much any simple estimator
+that sees more than a camera does gets: kernel ridge regressions, fitted on ``data/compact``'s
+train split (2,560 samples), from the whole texture (every face texel observed, the model's
+64 x 64, sRGB as the dataset stores it: more than any camera view gives) to each whole map; the
+ridge weight (and for the RBF kernel its width) chosen on the val split; scored on the test
+split (faces and lighting of neither) with the same face-region PSNR as the albedo-scale
+script (``evaluation.metrics.psnr_region``, the maps in [0, 1], each sample's own face mask).
+
+The second table is the camera's version: the same linear ridge, but from the texels that a
+camera at each yaw sees (the intersection of the protocol's known masks over the 32 test and
+8 val samples whose inputs the evaluation cached, so the same texels for every sample; a
+conservative subset of what each sample's own view has), fitted on the train split's
+dataset textures there, the ridge weight chosen on the 8 val samples' camera textures
+(``results/resample/val/jumps4``), and scored on the 32 test samples' camera textures of
+``results/test32`` against the same truth and region as ``evaluation.reflectance_psnr``,
+paired by sample with the default sampler's rows of that run (``evaluation.compare.paired``:
+95% t-intervals).
+
+Two kernels: linear (the best linear map from texture to reflectance, in the dual: X X^T) and
+an RBF on the texture over the face (a smooth nonlinear map; width a multiple of the median
+train distance). Neither is the prior; both are upper-bound-style references for what the
+texture tells about each map on this dataset at this size. Also printed: the autoencoders'
+own val PSNR ceiling is in ``checkpoints/compact_default/autoencoders_best.json`` (a latent
+model cannot be more accurate than its decoder).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from evaluation.compare import paired
+from evaluation.metrics import psnr_region
+from relightify.data import PackedSplit
+from relightify.image_metrics import psnr
+from uvmaps.conventions import MAP_CHANNELS, from_network
+
+DATA = "data/compact"
+RES = 64
+TARGETS = ("diffuse_albedo", "specular_albedo", "normals")
+ALPHAS = (1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0)
+WIDTHS = (0.125, 0.25, 0.5, 1.0, 2.0)
+TEST_RUN = Path("results/test32/reflectance_psnr")
+VAL_RUN = Path("results/resample/val/jumps4/reflectance_psnr")
+SHORT = {"diffuse_albedo": "Ad", "specular_albedo": "As", "normals": "N"}
+
+
+def load(split: str) -> tuple[np.ndarray, np.ndarray]:
+    """(N, H, W, 10) maps in [0, 1] and (N, H, W) bool face masks of one packed split."""
+    packed = PackedSplit(DATA, split, RES)
+    maps, masks = [], []
+    for start in range(0, len(packed), 64):
+        m, f = packed.batch(range(start, min(start + 64, len(packed))))
+        maps.append(from_network(m).permute(0, 2, 3, 1).numpy())
+        masks.append(f[:, 0].numpy() > 0.5)
+    return np.concatenate(maps), np.concatenate(masks)
+
+
+def texture_features(maps: np.ndarray, region: np.ndarray) -> np.ndarray:
+    """The texture on the face texels common to the layout, flattened (N, F), float64."""
+    a, b = MAP_CHANNELS["texture"]
+    return maps[:, region, a:b].reshape(len(maps), -1).astype(np.float64)
+
+
+def sq_dists(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    return np.maximum((x * x).sum(1)[:, None] + (y * y).sum(1)[None] - 2.0 * x @ y.T, 0.0)
+
+
+class Ridge:
+    """Kernel ridge for every ridge weight from one eigendecomposition of the train kernel:
+    c = V (L + alpha n)^-1 V^T (y - mean y), prediction mean y + k_eval c."""
+
+    def __init__(self, k_train: np.ndarray, y: dict[str, np.ndarray]) -> None:
+        self.values, self.vectors = np.linalg.eigh(k_train)
+        self.means = {n: v.mean(0) for n, v in y.items()}
+        self.projected = {n: self.vectors.T @ (v - self.means[n]) for n, v in y.items()}
+
+    def predict(self, k_eval: np.ndarray, name: str, alpha: float) -> np.ndarray:
+        shrink = 1.0 / (self.values + alpha * len(self.values))
+        return self.means[name] + (k_eval @ self.vectors) @ (shrink[:, None] * self.projected[name])
+
+
+def score(pred: np.ndarray, maps: np.ndarray, masks: np.ndarray, name: str) -> float:
+    """The mean over samples of ``evaluation.metrics.psnr_region`` (its own PSNR, batched)."""
+    a, b = MAP_CHANNELS[name]
+    p = np.clip(pred.reshape(len(maps), RES, RES, b - a), 0.0, 1.0)
+    x = torch.from_numpy(p.transpose(0, 3, 1, 2).astype(np.float64))
+    y = torch.from_numpy(maps[..., a:b].transpose(0, 3, 1, 2).astype(np.float64))
+    m = torch.from_numpy(masks[:, None].astype(np.float64))
+    return float(psnr(x, y, m).mean())
+
+
+def kernels(xtr: np.ndarray, xev: np.ndarray, kind: str, width: float, median: float):
+    if kind == "linear":
+        scale = xtr.shape[1]
+        return xtr @ xtr.T / scale, xev @ xtr.T / scale
+    gamma = 1.0 / (2.0 * (width * median) ** 2)
+    return np.exp(-gamma * sq_dists(xtr, xtr)), np.exp(-gamma * sq_dists(xev, xtr))
+
+
+def run_inputs(folder: Path) -> list:
+    """The protocol inputs (``ProtocolInputs``) of the evaluation run ``folder``, from the cache."""
+    from evaluation.runner import Evaluation, config_of_run
+
+    cfg = config_of_run(folder)
+    ev = Evaluation(replace(cfg, methods=("mean",), sampler_param=()))  # the inputs: no model
+    return [ev.inputs(record, index) for index, record in enumerate(ev.records)]
+
+
+def view_features(inputs_list: list, yaw: int, seen: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """The camera textures of ``inputs_list`` at ``yaw`` on the texels ``seen``, centred (N, F)."""
+    x = np.stack([i.partial[yaw][seen] for i in inputs_list]).reshape(len(inputs_list), -1)
+    return x.astype(np.float64) - centre
+
+
+def input_scores(pred: np.ndarray, inputs_list: list, name: str) -> list[float]:
+    """``psnr_region`` of each prediction (flat maps ``name``) against its input's truth."""
+    c0, c1 = MAP_CHANNELS[name]
+    p = np.clip(pred.reshape(len(inputs_list), RES, RES, c1 - c0), 0.0, 1.0)
+    return [psnr_region(q, i.truth[..., c0:c1], i.face_mask)
+            for q, i in zip(p, inputs_list, strict=True)]  # fmt: skip
+
+
+def camera_view(train: np.ndarray, region: np.ndarray, flat: dict[str, np.ndarray]) -> list[str]:
+    """The camera-view table's lines (module notes)."""
+    from evaluation.runner import read_metrics
+
+    test_inputs, val_inputs = run_inputs(TEST_RUN), run_inputs(VAL_RUN)
+    default = [r for r in read_metrics(TEST_RUN / "metrics.csv") if r["method"] == "mcg_ddim"]
+    ids = [i.sample_id for i in test_inputs]
+    a, b = MAP_CHANNELS["texture"]
+    lines = ["| yaw | texels seen (share of the face) | map | train mean maps | linear ridge "
+             "| default (MCG+DDIM) | ridge - mean maps, 95% | ridge - default, 95% |",
+             "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for yaw in sorted({int(r["yaw"]) for r in default}):
+        seen = region.copy()
+        for inputs in test_inputs + val_inputs:
+            seen &= inputs.known[yaw] & inputs.face_mask
+        xtr = train[:, seen, a:b].reshape(len(train), -1).astype(np.float64)
+        centre = xtr.mean(0)
+        xtr = xtr - centre
+        scale = xtr.shape[1]
+        ridge = Ridge(xtr @ xtr.T / scale, flat)
+        k_va = view_features(val_inputs, yaw, seen, centre) @ xtr.T / scale
+        k_te = view_features(test_inputs, yaw, seen, centre) @ xtr.T / scale
+        share = seen.sum() / region.sum()
+        for n in TARGETS:
+            val_psnr = [np.mean(input_scores(ridge.predict(k_va, n, al), val_inputs, n))
+                        for al in ALPHAS]  # fmt: skip
+            alpha = ALPHAS[int(np.argmax(val_psnr))]
+            ridge_s = dict(zip(ids, input_scores(ridge.predict(k_te, n, alpha), test_inputs, n),
+                               strict=True))  # fmt: skip
+            mean = np.repeat(flat[n].mean(0, keepdims=True), len(ids), 0)
+            mean_s = dict(zip(ids, input_scores(mean, test_inputs, n), strict=True))
+            dflt = {r["sample"]: float(r[f"psnr_{n}"]) for r in default if int(r["yaw"]) == yaw}
+            vs_mean, vs_default = paired(n, mean_s, ridge_s), paired(n, dflt, ridge_s)
+            lines.append(
+                f"| {yaw} | {seen.sum()} ({share:.0%}) | {SHORT[n]} (alpha {alpha:g}) | "
+                f"{vs_mean.mean_a:.2f} | {vs_mean.mean_b:.2f} | {vs_default.mean_a:.2f} | "
+                f"{vs_mean.diff:+.2f} [{vs_mean.low:+.2f}, {vs_mean.high:+.2f}] | "
+                f"{vs_default.diff:+.2f} [{vs_default.low:+.2f}, {vs_default.high:+.2f}] |"
+            )
+    return lines
+
+
+def main() -> None:
+    train, train_masks = load("train")
+    val, val_masks = load("val")
+    test, test_masks = load("test")
+    region = train_masks.all(0) & val_masks.all(0) & test_masks.all(0)
+    xtr, xva, xte = (texture_features(m, region) for m in (train, val, test))
+    centre = xtr.mean(0)
+    xtr, xva, xte = xtr - centre, xva - centre, xte - centre
+    median = float(np.sqrt(np.median(sq_dists(xtr[:500], xtr[:500]))))
+    flat = {n: train[..., slice(*MAP_CHANNELS[n])].reshape(len(train), -1) for n in TARGETS}
+    mean_maps = {n: np.repeat(flat[n].mean(0, keepdims=True), len(test), 0) for n in TARGETS}
+    base = {n: score(mean_maps[n], test, test_masks, n) for n in TARGETS}
+
+    rows = []
+    for kind, widths in (("linear", (1.0,)), ("rbf", WIDTHS)):
+        best = {n: (-np.inf, None, None) for n in TARGETS}
+        for width in widths:
+            k_tr, k_va = kernels(xtr, xva, kind, width, median)
+            _, k_te = kernels(xtr, xte, kind, width, median)
+            ridge = Ridge(k_tr, flat)
+            for alpha in ALPHAS:
+                for n in TARGETS:
+                    v = score(ridge.predict(k_va, n, alpha), val, val_masks, n)
+                    if v > best[n][0]:
+                        best[n] = (v, (width, alpha), ridge.predict(k_te, n, alpha))
+        for n in TARGETS:
+            (width, alpha), pred = best[n][1], best[n][2]
+            t = score(pred, test, test_masks, n)
+            rows.append((kind, n, width, alpha, best[n][0], t, t - base[n]))
+    # the batched score is evaluation.metrics.psnr_region's, sample by sample
+    a, b = MAP_CHANNELS["normals"]
+    n_map = mean_maps["normals"][0].reshape(RES, RES, b - a)
+    one = np.mean(
+        [psnr_region(n_map, t[..., a:b], f) for t, f in zip(test, test_masks, strict=True)]
+    )
+    assert abs(float(one) - base["normals"]) < 1e-9, (one, base["normals"])
+
+    print(f"Kernel ridge from the whole texture ({region.sum()} face texels common to every "
+          f"sample, x 3) to each reflectance map; fitted on the {len(train)} train samples of "
+          f"{DATA}, ridge weight (and RBF width, x the median train distance {median:.2f}) "
+          f"chosen on its {len(val)} val samples, scored on its {len(test)} test samples "
+          "(PSNR dB over each sample's face mask, maps in [0, 1]).\n")  # fmt: skip
+    print("| map | train mean maps | linear ridge (vs mean) | RBF ridge (vs mean) | goal 1b |")
+    print("|---|---|---|---|---|")
+    goal = {"diffuse_albedo": "+3", "specular_albedo": "+1", "normals": "+1"}
+    for n in TARGETS:
+        lin = next(r for r in rows if r[0] == "linear" and r[1] == n)
+        rbf = next(r for r in rows if r[0] == "rbf" and r[1] == n)
+        print(f"| {n} | {base[n]:.2f} | {lin[5]:.2f} ({lin[6]:+.2f}) | {rbf[5]:.2f} "
+              f"({rbf[6]:+.2f}) | {goal[n]} |")  # fmt: skip
+    print("\nChosen on val (kernel, map: width, ridge weight, val PSNR):\n")
+    for kind, n, width, alpha, v, _, _ in rows:
+        print(f"- {kind}, {n}: width {width}, alpha {alpha:g}, val {v:.2f} dB")
+    print(f"\nFrom a camera's view: the linear ridge from the texels every cached input's camera "
+          f"sees at the yaw ({TEST_RUN.parent}'s 32 test samples; ridge weight chosen on "
+          f"{VAL_RUN.parent}'s 8 val samples), against the train mean maps and the default "
+          "sampler's rows of the same run, paired by sample (PSNR dB, the evaluation's region "
+          "and truth).\n")  # fmt: skip
+    print("\n".join(camera_view(train, region, flat)))
+
+
+if __name__ == "__main__":
+    main()
