@@ -129,18 +129,37 @@ def input_scores(pred: np.ndarray, inputs_list: list, name: str) -> list[float]:
             for q, i in zip(p, inputs_list, strict=True)]  # fmt: skip
 
 
-def camera_view(train: np.ndarray, region: np.ndarray, flat: dict[str, np.ndarray]) -> list[str]:
-    """The camera-view table's lines (module notes)."""
+def hidden_scores(pred: np.ndarray, inputs_list: list, yaw: int) -> list[float]:
+    """The protocol's hidden-texture PSNR of each predicted texture (flat) at ``yaw``: against
+    the multi-view truth over the face texels that the view does not see."""
+    p = np.clip(pred.reshape(len(inputs_list), RES, RES, 3), 0.0, 1.0)
+    return [psnr_region(q, i.fused_texture, i.face_mask & ~(i.known[yaw] & i.face_mask))
+            for q, i in zip(p, inputs_list, strict=True)]  # fmt: skip
+
+
+def _cells(d) -> str:
+    return f"{d.diff:+.2f} [{d.low:+.2f}, {d.high:+.2f}]"
+
+
+def camera_view(
+    train: np.ndarray, region: np.ndarray, flat: dict[str, np.ndarray]
+) -> tuple[list[str], list[str]]:
+    """The camera-view tables' lines, reflectance and hidden texture (module notes)."""
     from evaluation.runner import read_metrics
 
     test_inputs, val_inputs = run_inputs(TEST_RUN), run_inputs(VAL_RUN)
-    default = [r for r in read_metrics(TEST_RUN / "metrics.csv") if r["method"] == "mcg_ddim"]
+    rows = read_metrics(TEST_RUN / "metrics.csv")
+    texture_rows = read_metrics(TEST_RUN.parent / "multipie_table" / "metrics.csv")
     ids = [i.sample_id for i in test_inputs]
     a, b = MAP_CHANNELS["texture"]
-    lines = ["| yaw | texels seen (share of the face) | map | train mean maps | linear ridge "
-             "| default (MCG+DDIM) | ridge - mean maps, 95% | ridge - default, 95% |",
-             "|---|---|---|---|---|---|---|---|"]  # fmt: skip
-    for yaw in sorted({int(r["yaw"]) for r in default}):
+    targets = {**flat, "texture": train[..., a:b].reshape(len(train), -1)}
+    refl = ["| yaw | texels seen (share of the face) | map | train mean maps | linear ridge "
+            "| default (MCG+DDIM) | ridge - mean maps, 95% | ridge - default, 95% |",
+            "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    tex = ["| yaw | best classical (method) | linear ridge | default (MCG+DDIM) "
+           "| ridge - best classical, 95% | ridge - default, 95% |",
+           "|---|---|---|---|---|---|"]  # fmt: skip
+    for yaw in sorted({int(r["yaw"]) for r in rows}):
         seen = region.copy()
         for inputs in test_inputs + val_inputs:
             seen &= inputs.known[yaw] & inputs.face_mask
@@ -148,7 +167,7 @@ def camera_view(train: np.ndarray, region: np.ndarray, flat: dict[str, np.ndarra
         centre = xtr.mean(0)
         xtr = xtr - centre
         scale = xtr.shape[1]
-        ridge = Ridge(xtr @ xtr.T / scale, flat)
+        ridge = Ridge(xtr @ xtr.T / scale, targets)
         k_va = view_features(val_inputs, yaw, seen, centre) @ xtr.T / scale
         k_te = view_features(test_inputs, yaw, seen, centre) @ xtr.T / scale
         share = seen.sum() / region.sum()
@@ -160,15 +179,29 @@ def camera_view(train: np.ndarray, region: np.ndarray, flat: dict[str, np.ndarra
                                strict=True))  # fmt: skip
             mean = np.repeat(flat[n].mean(0, keepdims=True), len(ids), 0)
             mean_s = dict(zip(ids, input_scores(mean, test_inputs, n), strict=True))
-            dflt = {r["sample"]: float(r[f"psnr_{n}"]) for r in default if int(r["yaw"]) == yaw}
+            here = [r for r in rows if r["method"] == "mcg_ddim" and int(r["yaw"]) == yaw]
+            dflt = {r["sample"]: float(r[f"psnr_{n}"]) for r in here}
             vs_mean, vs_default = paired(n, mean_s, ridge_s), paired(n, dflt, ridge_s)
-            lines.append(
+            refl.append(
                 f"| {yaw} | {seen.sum()} ({share:.0%}) | {SHORT[n]} (alpha {alpha:g}) | "
                 f"{vs_mean.mean_a:.2f} | {vs_mean.mean_b:.2f} | {vs_default.mean_a:.2f} | "
-                f"{vs_mean.diff:+.2f} [{vs_mean.low:+.2f}, {vs_mean.high:+.2f}] | "
-                f"{vs_default.diff:+.2f} [{vs_default.low:+.2f}, {vs_default.high:+.2f}] |"
+                f"{_cells(vs_mean)} | {_cells(vs_default)} |"
             )
-    return lines
+        val_psnr = [np.mean(hidden_scores(ridge.predict(k_va, "texture", al), val_inputs, yaw))
+                    for al in ALPHAS]  # fmt: skip
+        alpha = ALPHAS[int(np.argmax(val_psnr))]
+        pred = hidden_scores(ridge.predict(k_te, "texture", alpha), test_inputs, yaw)
+        ridge_s = dict(zip(ids, pred, strict=True))
+        by = {m: {r["sample"]: float(r["psnr_hidden"]) for r in texture_rows
+                  if r["method"] == m and int(r["yaw"]) == yaw}
+              for m in ("mean", "mirror", "biharmonic", "mcg_ddim")}  # fmt: skip
+        best = max(("mean", "mirror", "biharmonic"), key=lambda m: np.mean(list(by[m].values())))
+        vs_best, vs_default = paired("t", by[best], ridge_s), paired("t", by["mcg_ddim"], ridge_s)
+        tex.append(
+            f"| {yaw} | {vs_best.mean_a:.2f} ({best}) | {vs_best.mean_b:.2f} (alpha {alpha:g}) | "
+            f"{vs_default.mean_a:.2f} | {_cells(vs_best)} | {_cells(vs_default)} |"
+        )
+    return refl, tex
 
 
 def main() -> None:
@@ -229,7 +262,13 @@ def main() -> None:
           f"{VAL_RUN.parent}'s 8 val samples), against the train mean maps and the default "
           "sampler's rows of the same run, paired by sample (PSNR dB, the evaluation's region "
           "and truth).\n")  # fmt: skip
-    print("\n".join(camera_view(train, region, flat)))
+    refl, tex = camera_view(train, region, flat)
+    print("\n".join(refl))
+    print("\nThe hidden texture from the same views: the same ridge to the whole texture, scored "
+          "as `evaluation.multipie_table` scores it (the multi-view truth over the face texels "
+          "the view does not see), against the best classical method and the default of "
+          f"{TEST_RUN.parent}/multipie_table, paired by sample (PSNR dB).\n")  # fmt: skip
+    print("\n".join(tex))
 
 
 if __name__ == "__main__":
