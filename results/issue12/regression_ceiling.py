@@ -39,9 +39,9 @@ import torch
 
 from evaluation.compare import paired
 from evaluation.metrics import psnr_region
-from relightify.data import PackedSplit
 from relightify.image_metrics import psnr
-from uvmaps.conventions import MAP_CHANNELS, from_network
+from results.issue12.albedo_scale import load  # (N, H, W, 10) maps in [0, 1], face masks
+from uvmaps.conventions import MAP_CHANNELS
 
 DATA = "data/compact"
 RES = 64
@@ -51,17 +51,6 @@ WIDTHS = (0.125, 0.25, 0.5, 1.0, 2.0)
 TEST_RUN = Path("results/test32/reflectance_psnr")
 VAL_RUN = Path("results/resample/val/jumps4/reflectance_psnr")
 SHORT = {"diffuse_albedo": "Ad", "specular_albedo": "As", "normals": "N"}
-
-
-def load(split: str) -> tuple[np.ndarray, np.ndarray]:
-    """(N, H, W, 10) maps in [0, 1] and (N, H, W) bool face masks of one packed split."""
-    packed = PackedSplit(DATA, split, RES)
-    maps, masks = [], []
-    for start in range(0, len(packed), 64):
-        m, f = packed.batch(range(start, min(start + 64, len(packed))))
-        maps.append(from_network(m).permute(0, 2, 3, 1).numpy())
-        masks.append(f[:, 0].numpy() > 0.5)
-    return np.concatenate(maps), np.concatenate(masks)
 
 
 def texture_features(maps: np.ndarray, region: np.ndarray) -> np.ndarray:
