@@ -3,8 +3,8 @@
     .venv/bin/python -m results.issue12.regression_ceiling > results/issue12/regression_ceiling.md
 
 Goal 1b asks the prior's reflectance to beat the train split's mean maps by 3 / 1 / 1 dB
-(diffuse albedo, specular albedo, normals). This script asks how much any simple estimator
-that sees more than a camera does gets: kernel ridge regressions, fitted on ``data/compact``'s
+(diffuse albedo, specular albedo, normals). This script asks how much a simple learned
+estimator gets on the same data: kernel ridge regressions, fitted on ``data/compact``'s
 train split (2,560 samples), from the whole texture (every face texel observed, the model's
 64 x 64, sRGB as the dataset stores it: more than any camera view gives) to each whole map; the
 ridge weight (and for the RBF kernel its width) chosen on the val split; scored on the test
@@ -24,9 +24,9 @@ paired by sample with the default sampler's rows of that run (``evaluation.compa
 Two kernels: linear (the best linear map from texture to reflectance, in the dual: X X^T) and
 an RBF on the texture over the face (a smooth nonlinear map; width a multiple of the median
 train distance). Neither is the prior; both are upper-bound-style references for what the
-texture tells about each map on this dataset at this size. Also printed: the autoencoders'
-own val PSNR ceiling is in ``checkpoints/compact_default/autoencoders_best.json`` (a latent
-model cannot be more accurate than its decoder).
+texture tells about each map on this dataset at this size. (Not printed: the autoencoders'
+own val PSNR, a ceiling for any latent model's maps, is in
+``checkpoints/compact_default/autoencoders_best.json``.)
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ SHORT = {"diffuse_albedo": "Ad", "specular_albedo": "As", "normals": "N"}
 
 
 def texture_features(maps: np.ndarray, region: np.ndarray) -> np.ndarray:
-    """The texture on the face texels common to the layout, flattened (N, F), float64."""
+    """The texture on the texels ``region`` (N, F), float64."""
     a, b = MAP_CHANNELS["texture"]
     return maps[:, region, a:b].reshape(len(maps), -1).astype(np.float64)
 
