@@ -95,6 +95,21 @@ def kernels(xtr: np.ndarray, xev: np.ndarray, kind: str, width: float, median: f
     return np.exp(-gamma * sq_dists(xtr, xtr)), np.exp(-gamma * sq_dists(xev, xtr))
 
 
+def normal_spread(maps: np.ndarray, masks: np.ndarray, train_normals: np.ndarray) -> float:
+    """The mean over samples of the RMS angle (degrees) between each sample's normals and the
+    train mean normal map, over its face; maps store normals as (n + 1) / 2."""
+    a, b = MAP_CHANNELS["normals"]
+
+    def unit(x: np.ndarray) -> np.ndarray:
+        n = x.astype(np.float64) * 2.0 - 1.0
+        return n / np.linalg.norm(n, axis=-1, keepdims=True)
+
+    mean = unit(train_normals.mean(0).reshape(RES, RES, b - a))
+    angles = [np.degrees(np.arccos(np.clip((unit(m[..., a:b]) * mean).sum(-1), -1.0, 1.0)))[f]
+              for m, f in zip(maps, masks, strict=True)]  # fmt: skip
+    return float(np.mean([np.sqrt(np.mean(x**2)) for x in angles]))
+
+
 def run_inputs(folder: Path) -> list:
     """The protocol inputs (``ProtocolInputs``) of the evaluation run ``folder``, from the cache."""
     from evaluation.runner import Evaluation, config_of_run
@@ -243,6 +258,9 @@ def main() -> None:
         rbf = next(r for r in rows if r[0] == "rbf" and r[1] == n)
         print(f"| {n} | {base[n]:.2f} | {lin[5]:.2f} ({lin[6]:+.2f}) | {rbf[5]:.2f} "
               f"({rbf[6]:+.2f}) | {goal[n]} |")  # fmt: skip
+    print(f"\nThe normal maps' spread: {normal_spread(test, test_masks, flat['normals']):.2f} "
+          "degrees RMS between each test face's normals and the train mean normal map (its "
+          "vectors renormalised), over the face.")  # fmt: skip
     print("\nChosen on val (kernel, map: width, ridge weight, val PSNR):\n")
     for kind, n, width, alpha, v, _, _ in rows:
         print(f"- {kind}, {n}: width {width}, alpha {alpha:g}, val {v:.2f} dB")
