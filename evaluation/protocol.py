@@ -119,6 +119,11 @@ class ProtocolInputs:
         """(res, res, 3) unit normals of the geometry the ``yaw`` view was unwrapped through."""
         return self.view_normals.get(yaw, self.geometry_normals)
 
+    def hidden(self, yaw: int) -> np.ndarray:
+        """(res, res) bool: the scored face texels that the ``yaw`` view does not see (where
+        the hidden-texture PSNR is taken)."""
+        return self.face_mask & ~(self.known[yaw] & self.face_mask)
+
     def save(self, path: Path) -> None:
         from uvmaps.image_io import atomic_path
 

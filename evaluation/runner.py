@@ -375,7 +375,7 @@ def score(inputs: ProtocolInputs, yaw: int, method: str, maps: np.ndarray, calls
     view of ``inputs``, scored over the face region (``evaluation/PROTOCOL.md``)."""
     face = inputs.face_mask
     known = inputs.known[yaw] & face
-    hidden = face & ~known
+    hidden = inputs.hidden(yaw)
     t = slice(*MAP_CHANNELS["texture"])
     texture, truth_t, fused = maps[..., t], inputs.truth[..., t], inputs.fused_texture
     figures = {}

@@ -137,7 +137,7 @@ def hidden_scores(pred: np.ndarray, inputs_list: list, yaw: int) -> list[float]:
     """The protocol's hidden-texture PSNR of each predicted texture (flat) at ``yaw``: against
     the multi-view truth over the face texels that the view does not see."""
     p = np.clip(pred.reshape(len(inputs_list), RES, RES, 3), 0.0, 1.0)
-    return [psnr_region(q, i.fused_texture, i.face_mask & ~(i.known[yaw] & i.face_mask))
+    return [psnr_region(q, i.fused_texture, i.hidden(yaw))
             for q, i in zip(p, inputs_list, strict=True)]  # fmt: skip
 
 

@@ -44,8 +44,8 @@ def run_errors(folder: Path, method: str) -> dict[int, list[tuple[float, float]]
         if cached is None:
             raise SystemExit(f"{folder}: {method} of {inputs.sample_id} is not cached ({path})")
         for j, yaw in enumerate(inputs.partial):
-            hidden = inputs.face_mask & ~(inputs.known[yaw] & inputs.face_mask)
-            err = (cached["maps"][j][..., t] - inputs.fused_texture)[hidden].astype(np.float64)
+            err = cached["maps"][j][..., t] - inputs.fused_texture
+            err = err[inputs.hidden(yaw)].astype(np.float64)
             mse = float((err**2).mean())
             level = float((err.mean(0) ** 2).mean())
             out.setdefault(abs(yaw), []).append((mse, level))
