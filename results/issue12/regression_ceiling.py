@@ -87,12 +87,13 @@ def score(pred: np.ndarray, maps: np.ndarray, masks: np.ndarray, name: str) -> f
     return float(psnr(x, y, m).mean())
 
 
-def kernels(xtr: np.ndarray, xev: np.ndarray, kind: str, width: float, median: float):
+def kernel(x: np.ndarray, y: np.ndarray, kind: str, width: float = 1.0, median: float = 1.0):
+    """The (len(x), len(y)) kernel matrix: "linear" x y^T / F; "rbf" with its width a multiple
+    of ``median`` (the median train distance)."""
     if kind == "linear":
-        scale = xtr.shape[1]
-        return xtr @ xtr.T / scale, xev @ xtr.T / scale
+        return x @ y.T / x.shape[1]
     gamma = 1.0 / (2.0 * (width * median) ** 2)
-    return np.exp(-gamma * sq_dists(xtr, xtr)), np.exp(-gamma * sq_dists(xev, xtr))
+    return np.exp(-gamma * sq_dists(x, y))
 
 
 def normal_spread(maps: np.ndarray, masks: np.ndarray, train_normals: np.ndarray) -> float:
@@ -170,10 +171,9 @@ def camera_view(
         xtr = train[:, seen, a:b].reshape(len(train), -1).astype(np.float64)
         centre = xtr.mean(0)
         xtr = xtr - centre
-        scale = xtr.shape[1]
-        ridge = Ridge(xtr @ xtr.T / scale, targets)
-        k_va = view_features(val_inputs, yaw, seen, centre) @ xtr.T / scale
-        k_te = view_features(test_inputs, yaw, seen, centre) @ xtr.T / scale
+        ridge = Ridge(kernel(xtr, xtr, "linear"), targets)
+        k_va = kernel(view_features(val_inputs, yaw, seen, centre), xtr, "linear")
+        k_te = kernel(view_features(test_inputs, yaw, seen, centre), xtr, "linear")
         share = seen.sum() / region.sum()
         for n in TARGETS:
             val_psnr = [np.mean(input_scores(ridge.predict(k_va, n, al), val_inputs, n))
@@ -225,9 +225,8 @@ def main() -> None:
     for kind, widths in (("linear", (1.0,)), ("rbf", WIDTHS)):
         best = {n: (-np.inf, None, None) for n in TARGETS}
         for width in widths:
-            k_tr, k_va = kernels(xtr, xva, kind, width, median)
-            _, k_te = kernels(xtr, xte, kind, width, median)
-            ridge = Ridge(k_tr, flat)
+            k_va, k_te = (kernel(x, xtr, kind, width, median) for x in (xva, xte))
+            ridge = Ridge(kernel(xtr, xtr, kind, width, median), flat)
             for alpha in ALPHAS:
                 for n in TARGETS:
                     v = score(ridge.predict(k_va, n, alpha), val, val_masks, n)
