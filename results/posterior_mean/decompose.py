@@ -68,17 +68,19 @@ def table_lines(rows: list[tuple[str, dict[int, list[tuple[float, float]]]]]) ->
 
 
 def main() -> None:
+    from results.resample.summarise import parse_run
+
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("runs", nargs="+", help="LABEL=FOLDER:METHOD")
     parser.add_argument("--out", type=Path, required=True, help="the Markdown table")
     args = parser.parse_args()
     rows = []
     for spec in args.runs:
-        label, _, rest = spec.partition("=")
-        folder, _, method = rest.rpartition(":")
-        if not label or not folder or not method:
+        run = parse_run(spec)
+        if run is None:
             raise SystemExit(f"{spec}: expected LABEL=FOLDER:METHOD")
-        rows.append((label, run_errors(Path(folder), method)))
+        label, folder, method = run
+        rows.append((label, run_errors(folder, method)))
     lines = table_lines(rows)
     args.out.write_text(
         "# The hidden texture's error: level and structure\n\n"

@@ -23,6 +23,13 @@ from results.reflectance_step.summarise import CLASSICAL, YAWS, is_abs_yaw, read
 MAPS = (("psnr_diffuse_albedo", "Ad"), ("psnr_specular_albedo", "As"), ("psnr_normals", "N"))
 
 
+def parse_run(spec: str) -> tuple[str, Path, str] | None:
+    """(label, folder, method) of a "LABEL=FOLDER:METHOD" argument; None when a part is missing."""
+    label, _, rest = spec.partition("=")
+    folder, _, method = rest.rpartition(":")
+    return (label, Path(folder), method) if label and folder and method else None
+
+
 def texture_rows(folder: Path) -> list[dict]:
     table = folder / "multipie_table" / "metrics.csv"
     return read_rows(table if table.is_file() else folder / "reflectance_psnr" / "metrics.csv")
@@ -39,11 +46,10 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     runs = []
     for item in args.runs:
-        label, _, rest = item.partition("=")
-        folder, _, method = rest.rpartition(":")
-        if not (label and folder and method):
+        run = parse_run(item)
+        if run is None:
             ap.error(f"{item!r}: expected LABEL=FOLDER:METHOD")
-        runs.append((label, Path(folder), method))
+        runs.append(run)
     first = runs[0][1]
     classical = texture_rows(first)
     best = {y: max(hidden(classical, m, y) for m in CLASSICAL) for y in YAWS}
