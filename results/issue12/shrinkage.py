@@ -49,8 +49,8 @@ def blend(draw: np.ndarray, mean: np.ndarray, lam: float, name: str) -> np.ndarr
 
 
 def draws(folder: Path) -> tuple[list, dict[str, np.ndarray], np.ndarray]:
-    """(inputs, yaws, completions (N, yaws, res, res, 10)) of the run's default sampler, and
-    the train mean maps (res, res, 10), from the evaluation's cache."""
+    """The run's inputs, the default sampler's completions (N, yaws, res, res, 10) and the
+    train mean maps (res, res, 10), from the evaluation's cache."""
     cfg = replace(config_of_run(folder), methods=("mcg_ddim",))
     ev = Evaluation(cfg)
     inputs = [ev.inputs(r, i) for i, r in enumerate(ev.records)]
