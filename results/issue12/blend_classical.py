@@ -17,14 +17,13 @@ is sampled again.
 
 from __future__ import annotations
 
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from evaluation.compare import paired
 from evaluation.metrics import psnr_region
-from evaluation.runner import Evaluation, config_of_run
+from results.issue12.regression_ceiling import cached_run
 from uvmaps.conventions import MAP_CHANNELS
 
 VAL_RUN = Path("results/resample/val/jumps4/multipie_table")
@@ -36,13 +35,8 @@ T = slice(*MAP_CHANNELS["texture"])
 
 def completions(folder: Path) -> tuple[list, dict[str, np.ndarray]]:
     """The run's inputs and {method: (N, yaws, res, res, 3) textures} from the cache."""
-    cfg = config_of_run(folder)
-    methods = ("mcg_ddim", *CLASSICAL)
-    ev = Evaluation(replace(cfg, methods=methods))
-    inputs = [ev.inputs(r, i) for i, r in enumerate(ev.records)]
-    out = {m: np.stack([ev.completions(m, x, i)["maps"][..., T] for i, x in enumerate(inputs)])
-           for m in methods}  # fmt: skip
-    return inputs, out
+    inputs, maps, _ = cached_run(folder, ("mcg_ddim", *CLASSICAL))
+    return inputs, {m: v[..., T] for m, v in maps.items()}
 
 
 def hidden_psnr(inputs: list, textures: np.ndarray, yaws: list[int]) -> dict[str, float]:

@@ -120,6 +120,21 @@ def run_inputs(folder: Path) -> list:
     return [ev.inputs(record, index) for index, record in enumerate(ev.records)]
 
 
+def cached_run(
+    folder: Path, methods: tuple[str, ...]
+) -> tuple[list, dict[str, np.ndarray], np.ndarray]:
+    """The protocol inputs of the evaluation run ``folder``, each method's completions of them
+    ({method: (N, yaws, res, res, 10)}, read from the evaluation's cache) and the train mean
+    maps (res, res, 10) the run used."""
+    from evaluation.runner import Evaluation, config_of_run
+
+    ev = Evaluation(replace(config_of_run(folder), methods=methods))
+    inputs = [ev.inputs(record, index) for index, record in enumerate(ev.records)]
+    maps = {m: np.stack([ev.completions(m, x, i)["maps"] for i, x in enumerate(inputs)])
+            for m in methods}  # fmt: skip
+    return inputs, maps, ev.context.mean_maps
+
+
 def view_features(inputs_list: list, yaw: int, seen: np.ndarray, centre: np.ndarray) -> np.ndarray:
     """The camera textures of ``inputs_list`` at ``yaw`` on the texels ``seen``, centred (N, F)."""
     x = np.stack([i.partial[yaw][seen] for i in inputs_list]).reshape(len(inputs_list), -1)

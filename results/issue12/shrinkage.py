@@ -22,15 +22,13 @@ Nothing is sampled again, so it takes seconds.
 
 from __future__ import annotations
 
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from evaluation.compare import paired
 from evaluation.metrics import psnr_region
-from evaluation.runner import Evaluation, config_of_run
-from results.issue12.regression_ceiling import SHORT, TARGETS
+from results.issue12.regression_ceiling import SHORT, TARGETS, cached_run
 from uvmaps.conventions import MAP_CHANNELS
 
 VAL_RUN = Path("results/resample/val/jumps4/reflectance_psnr")
@@ -48,16 +46,6 @@ def blend(draw: np.ndarray, mean: np.ndarray, lam: float, name: str) -> np.ndarr
     return (n + 1.0) / 2.0
 
 
-def draws(folder: Path) -> tuple[list, dict[str, np.ndarray], np.ndarray]:
-    """The run's inputs, the default sampler's completions (N, yaws, res, res, 10) and the
-    train mean maps (res, res, 10), from the evaluation's cache."""
-    cfg = replace(config_of_run(folder), methods=("mcg_ddim",))
-    ev = Evaluation(cfg)
-    inputs = [ev.inputs(r, i) for i, r in enumerate(ev.records)]
-    maps = np.stack([ev.completions("mcg_ddim", x, i)["maps"] for i, x in enumerate(inputs)])
-    return inputs, maps, ev.context.mean_maps
-
-
 def scores(inputs: list, maps: np.ndarray, mean: np.ndarray, name: str, lam: float):
     """{(sample, yaw): PSNR} of the blend of map ``name``."""
     c = slice(*MAP_CHANNELS[name])
@@ -70,8 +58,9 @@ def scores(inputs: list, maps: np.ndarray, mean: np.ndarray, name: str, lam: flo
 
 
 def main() -> None:
-    val_inputs, val_maps, mean = draws(VAL_RUN)
-    test_inputs, test_maps, test_mean = draws(TEST_RUN)
+    val_inputs, val_maps, mean = cached_run(VAL_RUN, ("mcg_ddim",))
+    test_inputs, test_maps, test_mean = cached_run(TEST_RUN, ("mcg_ddim",))
+    val_maps, test_maps = val_maps["mcg_ddim"], test_maps["mcg_ddim"]
     assert np.array_equal(mean, test_mean)
     yaws = list(test_inputs[0].partial)
     print(f"One draw of the default sampler blended with the train mean maps, m + lambda (x - m); "
