@@ -30,16 +30,35 @@ SETTINGS = [("off", None, 2.0, False), ("0.5", 0.5, 2.0, False), ("2", 2.0, 2.0,
             ("4", 4.0, 2.0, False), ("2, clip 4", 2.0, 4.0, False),
             ("0.5, SH", 0.5, 2.0, True), ("2, SH", 2.0, 2.0, True), ("4, SH", 4.0, 2.0, True),
             ("2, clip 4, SH", 2.0, 4.0, True), ("4, clip 4, SH", 4.0, 4.0, True),
-            ("8, clip 4, SH", 8.0, 4.0, True), ("8, clip 8, SH", 8.0, 8.0, True)]  # fmt: skip
+            ("8, clip 4, SH", 8.0, 4.0, True), ("8, clip 8, SH", 8.0, 8.0, True),
+            ("0.5, clip 4, SH", 0.5, 4.0, True), ("0.5, clip 8, SH", 0.5, 8.0, True),
+            ("0.5, clip 16, SH", 0.5, 16.0, True), ("1, clip 8, SH", 1.0, 8.0, True),
+            ("2, clip 8, SH", 2.0, 8.0, True), ("2, clip 16, SH", 2.0, 16.0, True),
+            ("3, clip 8, SH", 3.0, 8.0, True), ("3, clip 16, SH", 3.0, 16.0, True),
+            ("4, clip 8, SH", 4.0, 8.0, True), ("4, clip 16, SH", 4.0, 16.0, True)]  # fmt: skip
 """(label, sigma in model texels or None for no detail, clip, the SH shading divided out)."""
+FIRST = 12
+"""The settings of ``sweep.md``; the later ones (a wide clip at a small sigma: does the photo's
+hair and glasses, which a clip of 2 holds back, carry the likeness?) are ``--only``'s."""
 CASES = [(seed, yaw, env) for seed in (3, 5) for yaw in (0, 30)
          for env in ("overcast_01", "interior_warm_01")]  # fmt: skip
 SIZE = 512
 
 
+def synthetic_camera(mesh, model, yaw: float):
+    """The synthetic photos' camera: 0.6 m from the landmarks' centroid at ``yaw`` degrees,
+    30 degrees across, ``SIZE`` pixels square."""
+    from datagen.camera import Camera
+
+    target = mesh.vertices[model.landmark_vertices].mean(0)
+    a = np.radians(yaw)
+    eye = target + 0.6 * np.array([np.sin(a), 0.0, np.cos(a)])
+    return Camera.look_at(tuple(eye), tuple(target), fov_x_deg=30, width=SIZE, height=SIZE)
+
+
 def synthetic_photos(folder: Path) -> dict[str, np.ndarray]:
     """Render the synthetic photos into ``folder`` (PNG) once; -> {stem: true albedo sRGB}."""
-    from datagen.camera import Camera, render_camera
+    from datagen.camera import render_camera
     from datagen.default_faces import FaceGenerator, skin_maps
     from datagen.face_model import FaceModel
     from envmaps import DEFAULT_FOLDER, normalise_exposure, read_envmap
@@ -58,11 +77,7 @@ def synthetic_photos(folder: Path) -> dict[str, np.ndarray]:
         if path.exists():
             continue
         env = normalise_exposure(read_envmap(DEFAULT_FOLDER / f"{env_name}.exr"))
-        target = mesh.vertices[model.landmark_vertices].mean(0)
-        a = np.radians(yaw)
-        eye = target + 0.6 * np.array([np.sin(a), 0.0, np.cos(a)])
-        camera = Camera.look_at(tuple(eye), tuple(target), fov_x_deg=30, width=SIZE,
-                                height=SIZE)  # fmt: skip
+        camera = synthetic_camera(mesh, model, yaw)
         render = render_camera(mesh, maps, env, camera, spp=32, max_depth=2)
         write_png(path, np.clip(linear_to_srgb(np.clip(render.image, 0, None)), 0, 1))
     return truth
@@ -86,7 +101,15 @@ def main() -> None:
                         help="the real photos (astronaut, grace_hopper)")  # fmt: skip
     parser.add_argument("--checkpoint", type=Path, default=None)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--only", nargs="+", default=None, metavar="LABEL",
+                        help="run these settings (labels of SETTINGS) instead of the first "
+                        f"{FIRST}")  # fmt: skip
     args = parser.parse_args()
+    labels = {s[0] for s in SETTINGS}
+    unknown = sorted(set(args.only or ()) - labels)
+    if unknown:
+        parser.error(f"--only: unknown settings {unknown}; known: {[s[0] for s in SETTINGS]}")
+    settings = [s for s in SETTINGS if s[0] in args.only] if args.only else SETTINGS[:FIRST]
     torch.set_num_threads(args.threads)
     truth = synthetic_photos(args.work / "synthetic_photos")
     model = LatentModel.from_checkpoint(args.checkpoint or DEFAULT_CHECKPOINT).eval()
@@ -109,7 +132,7 @@ def main() -> None:
     base = ReconstructConfig(checkpoint=args.checkpoint, turntable_frames=0, overwrite=True,
                              threads=args.threads)  # fmt: skip
     rows = []
-    for label, sigma, clip, delight in SETTINGS:
+    for label, sigma, clip, delight in settings:
         cfg = replace(base, albedo_detail=sigma is not None, albedo_detail_sigma=sigma or 0.5,
                       albedo_detail_clip=clip, albedo_delight=delight)  # fmt: skip
         out = args.work / ("sigma_" + label.replace(", ", "_").replace(" ", ""))
@@ -146,7 +169,7 @@ def main() -> None:
              + " | ".join(f"relit identity, {r}" for r in real) + " |",
              "|---|---|---|" + "---|" * len(real)]  # fmt: skip
     summary_rows = []
-    for label, *_ in SETTINGS:
+    for label, *_ in settings:
         sel = [r for r in rows if r["setting"] == label]
         syn = [r for r in sel if "albedo_psnr" in r]
         ids = {r["photo"]: r.get("relit_identity", float("nan")) for r in sel}
@@ -163,7 +186,9 @@ def main() -> None:
     (args.out / "sweep.md").write_text(
         f"# Albedo detail from the photo ({n_syn} synthetic photos, {len(real)} real)\n\n"
         + "\n".join(lines) + "\n\n" + json.dumps({"command": "python -m results.albedo_detail"
-        ".sweep " + " ".join(f"--photos {p}" for p in args.photos)}) + "\n"
+        ".sweep " + " ".join(f"--photos {p}" for p in args.photos)
+        + ("" if args.only is None else " --only " + " ".join(f"'{x}'" for x in args.only))
+        + f" --out {args.out}"}) + "\n"
     )  # fmt: skip
     print("\n".join(lines))
     _plot(summary_rows, real, args.out / "sweep.png")
