@@ -12,12 +12,15 @@ LDM=${LDM:-out/compact_ldm_v3}
 THREADS=${THREADS:-2}
 AE_STEPS=${AE_STEPS:-1500}
 # Checkpoints (validation, latent statistics, the model files, a restart point): the autoencoder
-# stage's checkpoint encodes the whole training split for its latent statistics (about a minute
-# here), so the chain checkpoints at half-way and the end of that stage, every 500 steps of the
-# diffusion stage. Neither changes the weights (each step's draws are seeded by (seed, step)).
-AE_CHECKPOINT_EVERY=${AE_CHECKPOINT_EVERY:-750}
-LDM_CHECKPOINT_EVERY=${LDM_CHECKPOINT_EVERY:-500}
+# stage's checkpoint encodes the whole training split for its latent statistics (about 40 s
+# here), so the chain checkpoints at half-way and the end of that stage (--keep-best-autoencoders
+# chooses between the two), and every 1,000 steps of the 2,000-step diffusion stage (every 500
+# of a longer one, make train-compact-long, as compact_long was made). None of this changes the
+# weights (each step's draws are seeded by (seed, step)).
 DIFFUSION_STEPS=${DIFFUSION_STEPS:-}   # empty: the preset's 2,000 (make train-compact-long: 6,000)
+AE_CHECKPOINT_EVERY=${AE_CHECKPOINT_EVERY:-750}
+if [ -n "$DIFFUSION_STEPS" ]; then LDM_CHECKPOINT_EVERY=${LDM_CHECKPOINT_EVERY:-500}
+else LDM_CHECKPOINT_EVERY=${LDM_CHECKPOINT_EVERY:-1000}; fi
 STEPS_FLAG=()
 [ -n "$DIFFUSION_STEPS" ] && STEPS_FLAG=(--steps "$DIFFUSION_STEPS")
 TIME=(/usr/bin/time -v)

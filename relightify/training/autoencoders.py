@@ -105,8 +105,10 @@ class AutoencoderTrainConfig(TrainCommon):
     exp(U(-a, a)) (in [0, 1] sRGB, then clipped), so that the texture autoencoder learns
     lighting colours beyond the training split's environment maps (the val and test splits
     are lit by other maps). 0 turns it off."""
-    stats_batch: int = 32
-    """Batch size of validation and latent statistics (no effect on training)."""
+    stats_batch: int = 16
+    """Batch size of validation and latent statistics (no effect on training: the latents and
+    their statistics are bit-identical at any batch size on the CPU, the val figures the same
+    to about six digits; 16 is the fastest on 2 CPU cores, ``benchmarks/bench_stats_batch.py``)."""
     keep_best_autoencoders: bool = False
     """Write, as autoencoders.safetensors, each map's EMA weights of its best val PSNR over the
     run (steps in its metadata and autoencoders_best.json); the current EMA weights then go to
