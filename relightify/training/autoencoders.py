@@ -108,7 +108,8 @@ class AutoencoderTrainConfig(TrainCommon):
     stats_batch: int = 16
     """Batch size of validation and latent statistics (no effect on training: the latents and
     their statistics are bit-identical at any batch size on the CPU, the val figures the same
-    to about six digits; 16 is the fastest on 2 CPU cores, ``benchmarks/bench_stats_batch.py``)."""
+    to about six digits; 16 took 0.77-0.87 of 32's time on 2 CPU cores in
+    ``benchmarks/bench_stats_batch.py``)."""
     keep_best_autoencoders: bool = False
     """Write, as autoencoders.safetensors, each map's EMA weights of its best val PSNR over the
     run (steps in its metadata and autoencoders_best.json); the current EMA weights then go to

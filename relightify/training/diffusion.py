@@ -66,8 +66,8 @@ class DiffusionTrainConfig(TrainCommon):
     """(t, eps) draws per val sample for the validation loss."""
     stats_batch: int = 16
     """Batch size of encoding and validation (no effect on training: the latents are
-    bit-identical at any batch size on the CPU; 16 is the fastest on 2 CPU cores,
-    ``benchmarks/bench_stats_batch.py``)."""
+    bit-identical at any batch size on the CPU; 16 took 0.77-0.87 of 32's time on 2 CPU
+    cores in ``benchmarks/bench_stats_batch.py``)."""
     init_from: Path | None = None
     """Fine-tune a whole model (its ``model.safetensors``): the UNet starts from its weights,
     and its autoencoders and latent scale factors are used (so --autoencoders is not given).
