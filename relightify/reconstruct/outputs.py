@@ -36,7 +36,7 @@ DETAIL_SIGMA = 2.0
 """Default scale of ``--albedo-detail-sigma``: the Gaussian (in model texels) over which the
 shading is taken to be smooth (chosen by measurement, with :data:`DETAIL_CLIP`: the most
 accurate setting measured whose relit renders of both sample photos dlib takes for the person;
-README, "Reconstruction from a photo", and ``results/albedo_detail/wide_clip2``)."""
+README, "Reconstruction from a photo", and ``results/albedo_detail/wide_clip``)."""
 DETAIL_CLIP = 8.0
 """Default of ``--albedo-detail-clip``: the photo's detail scales the albedo by at most this
 factor either way (wide enough to let hair, brows and glasses frames through)."""

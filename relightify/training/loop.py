@@ -50,9 +50,9 @@ __all__ = [
 ]
 
 STATE_FILE = "train_state.safetensors"
-# Settings that may differ when a run is resumed (they do not change what is computed).
+# Settings that may differ when a run is resumed: they change its speed, not its weights
+# (stats_batch moves the val figures in about the sixth digit, as a summation order does).
 RUN_ONLY_FIELDS = ("progress", "threads", "stats_batch")
-"""Settings a run may resume with other values of: they change its speed, not its weights."""
 # Settings added after the shipped checkpoint (checkpoints/compact_default) was trained, with
 # their defaults: left out of config.json and of every checkpoint's metadata while at their
 # default, so that the recorded commands rebuild the same bytes and older runs resume.
