@@ -56,10 +56,18 @@ def synthetic_camera(mesh, model, yaw: float):
     return Camera.look_at(tuple(eye), tuple(target), fov_x_deg=30, width=SIZE, height=SIZE)
 
 
+def synthetic_subject(seed: int, model):
+    """The generated face ``seed`` of the synthetic photos (a ``datagen`` subject at ``SIZE``
+    px: mesh and true maps) of the face model ``model``."""
+    from datagen.default_faces import FaceGenerator
+
+    return FaceGenerator(SIZE, model).generate(np.random.default_rng(seed)).subject
+
+
 def synthetic_photos(folder: Path) -> dict[str, np.ndarray]:
     """Render the synthetic photos into ``folder`` (PNG) once; -> {stem: true albedo sRGB}."""
     from datagen.camera import render_camera
-    from datagen.default_faces import FaceGenerator, skin_maps
+    from datagen.default_faces import skin_maps
     from datagen.face_model import FaceModel
     from envmaps import DEFAULT_FOLDER, normalise_exposure, read_envmap
     from uvmaps.conventions import linear_to_srgb
@@ -70,9 +78,9 @@ def synthetic_photos(folder: Path) -> dict[str, np.ndarray]:
     truth = {}
     for seed, yaw, env_name in CASES:
         stem = f"seed{seed}_yaw{yaw}_{env_name}"
-        face = FaceGenerator(SIZE, model).generate(np.random.default_rng(seed))
-        mesh, maps = face.subject.mesh, skin_maps(face.subject)
-        truth[stem] = linear_to_srgb(np.clip(face.subject.diffuse_albedo, 0, 1))
+        subject = synthetic_subject(seed, model)
+        mesh, maps = subject.mesh, skin_maps(subject)
+        truth[stem] = linear_to_srgb(np.clip(subject.diffuse_albedo, 0, 1))
         path = folder / f"{stem}.png"
         if path.exists():
             continue

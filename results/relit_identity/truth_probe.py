@@ -33,23 +33,20 @@ from pathlib import Path
 
 import numpy as np
 
-from results.albedo_detail.sweep import CASES, SIZE, synthetic_camera
+from results.albedo_detail.sweep import CASES, synthetic_camera, synthetic_subject
 from results.relit_identity.diagnose import identity_distance, write_rows
 
 SETTINGS = ["sigma_0.5_SH", "sigma_2_clip8_SH"]
 """The sweep's folders of the ``--albedo-detail`` settings compared by default."""
 
 
-def truth_relit(seed: int, yaw: float, photo: np.ndarray, envmap: str, spp: int) -> np.ndarray:
-    """The generated face ``seed`` with its true maps under ``envmap`` from the synthetic
-    camera at ``yaw``, rendered and composited over ``photo`` as ``render_relit.png`` is."""
-    from datagen.default_faces import FaceGenerator
-    from datagen.face_model import FaceModel
+def truth_relit(subject, model, yaw: float, photo: np.ndarray, envmap: str, spp: int):
+    """The generated ``subject`` (``synthetic_subject``) with its true maps under ``envmap``
+    from the synthetic camera at ``yaw``, rendered and composited over ``photo`` as
+    ``render_relit.png`` is: (H, W, 3) in [0, 1]."""
     from relightify.reconstruct.outputs import relit_render
     from uvmaps.conventions import encode_normals, linear_to_srgb
 
-    model = FaceModel.default()
-    subject = FaceGenerator(SIZE, model).generate(np.random.default_rng(seed)).subject
     maps = {
         "diffuse_albedo": linear_to_srgb(np.clip(subject.diffuse_albedo, 0.0, 1.0)),
         "specular_albedo": subject.specular_albedo,
@@ -61,6 +58,7 @@ def truth_relit(seed: int, yaw: float, photo: np.ndarray, envmap: str, spp: int)
 
 def main() -> None:
     from datagen.face_detect import FaceEmbedder
+    from datagen.face_model import FaceModel
     from relightify.reconstruct.pipeline import ReconstructConfig
     from uvmaps.image_io import read_png, write_png
 
@@ -91,10 +89,12 @@ def main() -> None:
     rows = []
     seeds = sorted({c[0] for c in CASES})
     envs = sorted({c[2] for c in CASES})
+    model = FaceModel.default()
+    subjects = {seed: synthetic_subject(seed, model) for seed in seeds}
     for (seed, yaw, env), stem in stems.items():
         t0 = time.perf_counter()
-        relit = truth_relit(seed, yaw, photos[(seed, yaw, env)], defaults.relight_envmap,
-                            defaults.render_spp)  # fmt: skip
+        relit = truth_relit(subjects[seed], model, yaw, photos[(seed, yaw, env)],
+                            defaults.relight_envmap, defaults.render_spp)  # fmt: skip
         seconds = time.perf_counter() - t0
         write_png(renders / f"{stem}.png", relit)
         other_env = next(e for e in envs if e != env)
