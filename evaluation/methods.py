@@ -7,6 +7,9 @@ model calls and seconds of the work. Classical methods complete the texture only
 the context's mean reflectance maps; the samplers predict all four maps in one pass.
 
     mean        the train split's mean texture, scaled per channel to the observed colour
+    mean_sh     the same mean texture relit: linear, times a 9-coefficient spherical-harmonics
+                shading per channel on the views' normals, fitted by ridge least squares so
+                that it matches the observed texels (``mean_sh_texture``)
     mirror      hidden texels take their mirror texel (u -> 1 - u) where that is observed; the
                 rest is filled smoothly (pull-push)
     biharmonic  scikit-image's ``inpaint_biharmonic`` of the hidden texels
@@ -43,13 +46,19 @@ __all__ = [
     "Context",
     "MethodResult",
     "delight",
+    "mean_sh_texture",
     "parse_sampler_overrides",
     "run_method",
     "sampler_draws",
     "sampler_params",
 ]
 
-CLASSICAL = ("mean", "mirror", "biharmonic")
+CLASSICAL = ("mean", "mirror", "biharmonic", "mean_sh")
+MEAN_SH_RIDGE = 0.01
+"""``mean_sh``'s ridge weight on SH bands 1-2, per observed texel: the best val hidden-texture
+PSNR of the weights 0-100 on the 8 val samples of ``results/resample/val/jumps4``, every yaw
+pooled (``results/issue12/oracle_ceiling.md``; without a ridge the fit extrapolates wildly to
+the normals a view does not see: 9.8 dB against 15.4 at 0.01 there)."""
 SAMPLERS = ("score_sde", "repaint", "mcg", "mcg_ddim")
 
 
@@ -58,6 +67,9 @@ class Batch:
     partial: np.ndarray  # (N, res, res, 3) model space, 0 where unknown
     known: np.ndarray  # (N, res, res) bool
     face_mask: np.ndarray  # (N, res, res) bool
+    normals: np.ndarray | None = None
+    """(N, res, res, 3) world-space unit normals of the geometry each view was unwrapped
+    through (``ProtocolInputs.normals``); only ``mean_sh`` needs them."""
 
     def __len__(self) -> int:
         return len(self.partial)
@@ -115,6 +127,48 @@ def _mean_texture(batch: Batch, context: Context) -> np.ndarray:
         k = batch.known[i] & batch.face_mask[i]
         scale = batch.partial[i][k].mean(0) / np.maximum(mean[k].mean(0), 1e-6) if k.any() else 1.0
         fill = np.clip(mean * scale, 0.0, 1.0)
+        out[i] = np.where(batch.known[i][..., None], batch.partial[i], fill)
+    return out
+
+
+def mean_sh_texture(
+    partial: np.ndarray,
+    known: np.ndarray,
+    normals: np.ndarray,
+    mean_texture: np.ndarray,
+    ridge: float = MEAN_SH_RIDGE,
+) -> np.ndarray:
+    """The train mean texture relit to match one view -> (res, res, 3) sRGB in [0, 1].
+
+    On the observed texels ``known`` the ratio r = lin(partial) / lin(mean texture) (sRGB
+    decoded; the camera gain is 1) is fitted per channel by a 9-coefficient spherical-harmonics
+    shading s(n) = sum_k c_k Y_k(n) of the world normals (``sh_basis``; Ramamoorthi and
+    Hanrahan 2001), by least squares with ``ridge`` times the texel count on bands 1-2 (band 0,
+    the level, is free; ``ridge`` 0 is plain least squares). Every texel then takes lin(mean) x
+    max(s(n), 0), re-encoded and clipped; the observed texels are not put back here. With fewer
+    than 9 observed texels the shading is the mean ratio (the ``mean`` fill)."""
+    lin_mean = np.maximum(srgb_to_linear(mean_texture).astype(np.float64), 1e-6)
+    ratio = srgb_to_linear(partial).astype(np.float64)[known] / lin_mean[known]
+    basis = sh_basis(normals.astype(np.float64))
+    if len(ratio) < 9:
+        scale = ratio.mean(0) if len(ratio) else np.ones(3)
+        return np.clip(linear_to_srgb(np.clip(lin_mean * scale, 0.0, 1.0)), 0.0, 1.0)
+    a = basis[known]
+    penalty = np.diag([0.0] + [ridge * len(a)] * 8)
+    coef = np.linalg.solve(a.T @ a + penalty, a.T @ ratio)
+    shading = np.maximum(basis @ coef, 0.0)
+    return np.clip(linear_to_srgb(np.clip(lin_mean * shading, 0.0, 1.0)), 0.0, 1.0)
+
+
+def _mean_sh(batch: Batch, context: Context) -> np.ndarray:
+    if batch.normals is None:
+        raise ValueError("method mean_sh needs the views' normals (Batch.normals)")
+    a, b = MAP_CHANNELS["texture"]
+    mean = context.mean_maps[..., a:b]
+    out = np.empty_like(batch.partial)
+    for i in range(len(batch)):
+        k = batch.known[i] & batch.face_mask[i]
+        fill = mean_sh_texture(batch.partial[i], k, batch.normals[i], mean)
         out[i] = np.where(batch.known[i][..., None], batch.partial[i], fill)
     return out
 
@@ -230,7 +284,8 @@ def run_method(name: str, batch: Batch, context: Context, seed: int = 0) -> Meth
     """Complete every input of ``batch`` with method ``name`` (see the module notes)."""
     if name in SAMPLERS:
         return _sampler(name, batch, context, seed)
-    fill = {"mean": _mean_texture, "mirror": _mirror, "biharmonic": _biharmonic}.get(name)
+    fill = {"mean": _mean_texture, "mirror": _mirror, "biharmonic": _biharmonic,
+            "mean_sh": _mean_sh}.get(name)  # fmt: skip
     if fill is None:
         raise ValueError(f"unknown method {name!r}; expected one of {CLASSICAL + SAMPLERS}")
     t0 = time.perf_counter()

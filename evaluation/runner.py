@@ -366,6 +366,7 @@ def batch_of(inputs: ProtocolInputs) -> M.Batch:
         np.stack([inputs.partial[y] for y in yaws]),
         np.stack([inputs.known[y] for y in yaws]),
         np.repeat(inputs.face_mask[None], len(yaws), 0),
+        np.stack([inputs.normals(y) for y in yaws]),
     )
 
 

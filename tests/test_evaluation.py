@@ -169,11 +169,10 @@ def test_mean_texture_is_scaled_to_the_observed_colour() -> None:
     assert np.allclose(out[..., :3], 0.2) and np.allclose(out[..., 3:], 0.0)
 
 
-def test_delighting_recovers_a_lambertian_albedo_under_sh_light() -> None:
+def _sh_scene(res: int):
+    """Normals over a patch of sphere, a smooth SH shading of them and its coefficients."""
     from relightify.reconstruct.outputs import sh_basis
-    from uvmaps.conventions import linear_to_srgb
 
-    res = 16
     v, u = np.mgrid[0:res, 0:res] / res
     theta, phi = 0.3 + 1.2 * v, -1.2 + 2.4 * u
     normals = np.stack([np.sin(theta) * np.sin(phi), np.cos(theta),
@@ -181,7 +180,14 @@ def test_delighting_recovers_a_lambertian_albedo_under_sh_light() -> None:
     coef = np.array([[0.9, 0.8, 0.7], [0.2, 0.1, 0.1], [0.3, 0.3, 0.2], [0.1, 0.0, -0.1],
                      [0.0, 0.0, 0.0], [0.05, 0.0, 0.0], [-0.1, -0.1, 0.0], [0.0, 0.05, 0.0],
                      [0.02, 0.0, 0.0]])  # fmt: skip
-    shading = sh_basis(normals) @ coef
+    return normals, sh_basis(normals) @ coef
+
+
+def test_delighting_recovers_a_lambertian_albedo_under_sh_light() -> None:
+    from uvmaps.conventions import linear_to_srgb
+
+    res = 16
+    normals, shading = _sh_scene(res)
     albedo = np.array([0.5, 0.35, 0.3])
     partial = linear_to_srgb(albedo * shading)
     known = np.zeros((res, res), bool)
@@ -190,6 +196,39 @@ def test_delighting_recovers_a_lambertian_albedo_under_sh_light() -> None:
     mean_albedo = np.broadcast_to(linear_to_srgb(albedo), (res, res, 3)).astype(np.float32)
     out = M.delight(partial * known[..., None], known, normals, face, mean_albedo, face)
     assert np.allclose(out[known], linear_to_srgb(albedo), atol=2e-3)
+
+
+def test_mean_sh_relights_the_mean_texture_to_the_view() -> None:
+    """A view that is the mean texture (linear) under an SH shading: plain least squares
+    (ridge 0) gives back every hidden texel, and with the default ridge the method beats the
+    per-channel-scaled mean fill there; the observed texels are kept by the method."""
+    from uvmaps.conventions import linear_to_srgb, srgb_to_linear
+
+    res = 16
+    normals, shading = _sh_scene(res)
+    rng = np.random.default_rng(3)
+    mean = np.zeros((res, res, 10), np.float32)
+    mean[..., :3] = rng.uniform(0.3, 0.6, (res, res, 3))
+    truth = linear_to_srgb(np.clip(srgb_to_linear(mean[..., :3]) * shading, 0, 1))
+    known = np.zeros((res, res), bool)
+    known[:, : res // 2 + 2] = True
+    partial = (truth * known[..., None]).astype(np.float32)
+    exact = M.mean_sh_texture(partial, known, normals, mean[..., :3], ridge=0.0)
+    assert np.allclose(exact, truth, atol=1e-5)
+    face = np.ones((res, res), bool)
+    batch = M.Batch(partial[None], known[None], face[None], normals[None])
+    context = M.Context(mean, face)
+    out = M.run_method("mean_sh", batch, context).maps[0]
+    hidden = ~known
+
+    def err(x):
+        return float(np.abs(x[..., :3][hidden] - truth[hidden]).mean())
+
+    plain = M.run_method("mean", batch, context).maps[0]
+    assert np.array_equal(out[known][:, :3], partial[known])
+    assert err(out) < 0.6 * err(plain)  # the ridge shrinks bands 1-2 towards a flat light
+    with pytest.raises(ValueError, match="needs the views' normals"):
+        M.run_method("mean_sh", M.Batch(partial[None], known[None], face[None]), context)
 
 
 def test_area_downsample_is_a_box_mean() -> None:
@@ -260,7 +299,7 @@ def test_table_commands_quick_end_to_end(tiny_dataset: Path, tmp_path: Path) -> 
         "mean of 2, plain paste",
         "mean of 2, seamless paste",
     }
-    assert len(rows) == 2 * 3 * 8
+    assert len(rows) == 2 * 3 * (len(M.CLASSICAL) + 5)  # 2 samples x 3 yaws x the methods
     assert "vs best classical" in (tmp_path / "ab" / "table.md").read_text()
 
 
