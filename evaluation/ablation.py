@@ -150,7 +150,7 @@ def make_tables(rows: list[dict], sampler: str, k: int) -> list[Table]:
     for m in [*M.CLASSICAL, *variants]:
         values = [hidden(m, a) for a in yaws]
         t.add(m, *values, *[v - best[a] for v, a in zip(values, yaws, strict=True)])
-    t.note = "Best classical: the highest of mean, mirror and biharmonic at that yaw."
+    t.note = f"Best classical: the highest of {', '.join(M.CLASSICAL)} at that yaw."
     maps = ("diffuse_albedo", "specular_albedo", "normals")
     r = Table(f"Reflectance PSNR (dB) from the 0° view ({samples} test samples)",
               ["method", "Ad", "As", "N", "Ad vs train mean", "As vs train mean",
