@@ -51,6 +51,7 @@ __all__ = [
     "run_method",
     "sampler_draws",
     "sampler_params",
+    "sh_shading_fit",
 ]
 
 CLASSICAL = ("mean", "mirror", "biharmonic", "mean_sh")
@@ -149,15 +150,24 @@ def mean_sh_texture(
     than 9 observed texels the shading is the mean ratio (the ``mean`` fill)."""
     lin_mean = np.maximum(srgb_to_linear(mean_texture).astype(np.float64), 1e-6)
     ratio = srgb_to_linear(partial).astype(np.float64)[known] / lin_mean[known]
-    basis = sh_basis(normals.astype(np.float64))
     if len(ratio) < 9:
         scale = ratio.mean(0) if len(ratio) else np.ones(3)
         return np.clip(linear_to_srgb(np.clip(lin_mean * scale, 0.0, 1.0)), 0.0, 1.0)
+    shading = sh_shading_fit(normals, known, ratio, ridge)
+    return np.clip(linear_to_srgb(np.clip(lin_mean * shading, 0.0, 1.0)), 0.0, 1.0)
+
+
+def sh_shading_fit(
+    normals: np.ndarray, known: np.ndarray, ratio: np.ndarray, ridge: float
+) -> np.ndarray:
+    """(res, res, 3) shading max(s(n), 0), s a 9-coefficient SH function per channel of the
+    (res, res, 3) unit ``normals`` (``sh_basis``), fitted to ``ratio`` (M, 3) on the M texels
+    ``known`` by least squares with ``ridge`` times M on bands 1-2 (band 0 free); needs M >= 9
+    when ``ridge`` is 0."""
+    basis = sh_basis(normals.astype(np.float64))
     a = basis[known]
     penalty = np.diag([0.0] + [ridge * len(a)] * 8)
-    coef = np.linalg.solve(a.T @ a + penalty, a.T @ ratio)
-    shading = np.maximum(basis @ coef, 0.0)
-    return np.clip(linear_to_srgb(np.clip(lin_mean * shading, 0.0, 1.0)), 0.0, 1.0)
+    return np.maximum(basis @ np.linalg.solve(a.T @ a + penalty, a.T @ ratio), 0.0)
 
 
 def _mean_sh(batch: Batch, context: Context) -> np.ndarray:

@@ -40,9 +40,9 @@ from pathlib import Path
 import numpy as np
 
 from evaluation.compare import paired
+from evaluation.methods import sh_shading_fit
 from evaluation.metrics import psnr_region
 from evaluation.runner import read_metrics
-from relightify.reconstruct.outputs import sh_basis
 from results.issue12.albedo_scale import load
 from results.issue12.regression_ceiling import Ridge, kernel, run_inputs
 from uvmaps.conventions import MAP_CHANNELS, linear_to_srgb, srgb_to_linear
@@ -75,12 +75,9 @@ def albedo_flat(x, yaw: int) -> np.ndarray:
 
 
 def _sh_shading(x, obs: np.ndarray, ratio: np.ndarray, ridge: float) -> np.ndarray:
-    """(res, res, 3) SH shading (bands 0-2, per channel) fitted by ridge least squares to
-    ``ratio`` (M, 3) on the texels ``obs`` (bands 1-2 penalised by ``ridge`` per texel)."""
-    basis = sh_basis(x.geometry_normals.astype(np.float64))
-    a = basis[obs]
-    penalty = np.diag([0.0] + [ridge * len(a)] * 8)
-    return np.maximum(basis @ np.linalg.solve(a.T @ a + penalty, a.T @ ratio), 0.0)
+    """(res, res, 3) SH shading of the true mesh's normals fitted to ``ratio`` (M, 3) on the
+    texels ``obs`` (``evaluation.methods.sh_shading_fit``, as ``mean_sh`` fits it)."""
+    return sh_shading_fit(x.geometry_normals, obs, ratio, ridge)
 
 
 def albedo_sh(x, yaw: int, ridge: float) -> np.ndarray:
