@@ -33,9 +33,11 @@ WEIGHTS = np.round(np.arange(0.0, 1.0001, 0.1), 2)
 T = slice(*MAP_CHANNELS["texture"])
 
 
-def completions(folder: Path) -> tuple[list, dict[str, np.ndarray]]:
+def completions(
+    folder: Path, methods: tuple[str, ...] = ("mcg_ddim", *CLASSICAL)
+) -> tuple[list, dict[str, np.ndarray]]:
     """The run's inputs and {method: (N, yaws, res, res, 3) textures} from the cache."""
-    inputs, maps, _ = cached_run(folder, ("mcg_ddim", *CLASSICAL))
+    inputs, maps, _ = cached_run(folder, methods)
     return inputs, {m: v[..., T] for m, v in maps.items()}
 
 
