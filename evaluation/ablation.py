@@ -38,6 +38,7 @@ from evaluation.runner import (
     command_main,
     read_cached,
     read_metrics,
+    samples_noun,
     score,
     write_cached,
     write_metrics,
@@ -134,7 +135,7 @@ def evaluate_variants(cfg: AblationConfig) -> list:
     return rows
 
 
-def make_tables(rows: list[dict], sampler: str, k: int) -> list[Table]:
+def make_tables(rows: list[dict], sampler: str, k: int, noun: str = "test samples") -> list[Table]:
     yaws = sorted({abs(r["yaw"]) for r in rows})
     samples = len({r["sample"] for r in rows})
     variants = [_label(v, k) for v in VARIANTS]
@@ -145,14 +146,14 @@ def make_tables(rows: list[dict], sampler: str, k: int) -> list[Table]:
     best = {a: max(hidden(m, a) for m in M.CLASSICAL) for a in yaws}
     heads = [f"±{a}°" if a else "0°" for a in yaws]
     t = Table(f"Hidden-texture PSNR (dB) against the multi-view truth by yaw ({sampler}, "
-              f"{samples} test samples)", ["method", *heads, *[f"{h} vs best classical"
+              f"{samples} {noun})", ["method", *heads, *[f"{h} vs best classical"
                                                              for h in heads]])  # fmt: skip
     for m in [*M.CLASSICAL, *variants]:
         values = [hidden(m, a) for a in yaws]
         t.add(m, *values, *[v - best[a] for v, a in zip(values, yaws, strict=True)])
     t.note = f"Best classical: the highest of {', '.join(M.CLASSICAL)} at that yaw."
     maps = ("diffuse_albedo", "specular_albedo", "normals")
-    r = Table(f"Reflectance PSNR (dB) from the 0° view ({samples} test samples)",
+    r = Table(f"Reflectance PSNR (dB) from the 0° view ({samples} {noun})",
               ["method", "Ad", "As", "N", "Ad vs train mean", "As vs train mean",
                "N vs train mean"])  # fmt: skip
 
@@ -182,7 +183,7 @@ def run(cfg: AblationConfig) -> Path:
         write_metrics(rows, out / "metrics.csv")
         write_config(out / "config.json", cfg)
     rows = read_metrics(out / "metrics.csv")
-    write_tables(out, make_tables(rows, cfg.methods[0], cfg.draws))
+    write_tables(out, make_tables(rows, cfg.methods[0], cfg.draws, samples_noun(cfg, out)))
     methods = list(dict.fromkeys(r["method"] for r in rows if r["method"] != TRAIN_MEAN))
     plot_by_yaw(out / "psnr_by_yaw.png", rows, methods, sorted({r["yaw"] for r in rows}),
                 [("psnr_hidden", "hidden face texels vs multi-view truth"),

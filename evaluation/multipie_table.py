@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from evaluation.runner import EvalConfig, command_main, metrics_rows, read_fits
+from evaluation.runner import EvalConfig, command_main, metrics_rows, read_fits, samples_noun
 from evaluation.tables import Table, fit_note, fit_table, mean_of, plot_by_yaw, write_tables
 
 __all__ = ["PUBLISHED", "main", "make_tables"]
@@ -38,16 +38,19 @@ def _by_yaw(rows, method, column, yaws) -> list[float]:
     return [mean_of(rows, column, method=method, yaw=lambda y, a=a: abs(y) == a) for a in yaws]
 
 
-def make_tables(rows: list[dict], fits: list[dict] | None = None) -> list[Table]:
+def make_tables(
+    rows: list[dict], fits: list[dict] | None = None, noun: str = "test samples"
+) -> list[Table]:
     """The tables of ``table.md`` from metrics rows; ``fits`` (``fits.csv``, a fitted
-    geometry): a note on each table and the fit table."""
+    geometry): a note on each table and the fit table; ``noun``: what the samples are
+    (``runner.samples_noun``)."""
     methods = list(dict.fromkeys(r["method"] for r in rows))
     yaws = sorted({abs(r["yaw"]) for r in rows})
     heads = [f"±{a}°" if a else "0°" for a in yaws]
     samples = len({r["sample"] for r in rows})
     tables = []
     for suffix, what in (("", "the multi-view truth"), ("_dataset_t", "the dataset's T")):
-        t = Table(f"Texture completion against {what} (face region, {samples} test samples)",
+        t = Table(f"Texture completion against {what} (face region, {samples} {noun})",
                   ["method", "metric", *heads])  # fmt: skip
         for m in methods:
             t.add(m, "PSNR", *_by_yaw(rows, m, f"psnr{suffix}", yaws))
@@ -79,8 +82,8 @@ def make_tables(rows: list[dict], fits: list[dict] | None = None) -> list[Table]
     return tables
 
 
-def write_outputs(out: Path, rows: list[dict]) -> None:
-    write_tables(out, make_tables(rows, read_fits(out)))
+def write_outputs(out: Path, rows: list[dict], noun: str = "test samples") -> None:
+    write_tables(out, make_tables(rows, read_fits(out), noun))
     methods = list(dict.fromkeys(r["method"] for r in rows))
     yaws = sorted({r["yaw"] for r in rows})
     plot_by_yaw(out / "psnr_by_yaw.png", rows, methods, yaws,
@@ -91,7 +94,7 @@ def write_outputs(out: Path, rows: list[dict]) -> None:
 
 def run(cfg: EvalConfig) -> Path:
     out = cfg.out or Path("results/multipie_table")
-    write_outputs(out, metrics_rows(cfg, out))
+    write_outputs(out, metrics_rows(cfg, out), samples_noun(cfg, out))
     return out
 
 

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from evaluation import methods as M
-from evaluation.runner import EvalConfig, command_main, metrics_rows, read_fits
+from evaluation.runner import EvalConfig, command_main, metrics_rows, read_fits, samples_noun
 from evaluation.tables import Table, fit_note, fit_table, mean_of, plot_by_yaw, write_tables
 from uvmaps.conventions import MAP_CHANNELS
 
@@ -69,15 +69,18 @@ def _delighting(inputs, yaw, context) -> np.ndarray:
 BASELINES = {"train mean maps": _mean_maps, "delighting + flat normal": _delighting}
 
 
-def make_tables(rows: list[dict], yaw: int, fits: list[dict] | None = None) -> list[Table]:
+def make_tables(
+    rows: list[dict], yaw: int, fits: list[dict] | None = None, noun: str = "test samples"
+) -> list[Table]:
     """The tables of ``table.md`` for the ``yaw`` view; ``fits`` (``fits.csv``, a fitted
-    geometry): a note on the reflectance table and the fit table."""
+    geometry): a note on the reflectance table and the fit table; ``noun``: what the samples
+    are (``runner.samples_noun``)."""
     rows = [r for r in rows if r["yaw"] == yaw]
     methods = list(dict.fromkeys(r["method"] for r in rows))
     samples = len({r["sample"] for r in rows})
     header = ["method", "Ad PSNR", "Ad SSIM", "As PSNR", "As SSIM", "N PSNR", "N SSIM"]
     gains = ["Ad PSNR up to exposure", "Ad PSNR up to exposure and light colour"]
-    t = Table(f"Reflectance from the {yaw}° view (face region, {samples} test samples)",
+    t = Table(f"Reflectance from the {yaw}° view (face region, {samples} {noun})",
               [*header, *gains])  # fmt: skip
     for m in methods:
         t.add(m, *[mean_of(rows, c, method=m) for c in COLUMNS])
@@ -109,7 +112,7 @@ def run(cfg: ReflectanceConfig) -> Path:
     if cfg.yaw not in yaws:
         raise ValueError(f"--yaw {cfg.yaw} is not a protocol view; choose one of {list(yaws)}")
     rows = metrics_rows(cfg, out, BASELINES)
-    write_tables(out, make_tables(rows, cfg.yaw, read_fits(out)))
+    write_tables(out, make_tables(rows, cfg.yaw, read_fits(out), samples_noun(cfg, out)))
     methods = list(dict.fromkeys(r["method"] for r in rows))
     panels = [("psnr_diffuse_albedo", "diffuse albedo"),
               ("psnr_specular_albedo", "specular albedo"), ("psnr_normals", "normals")]  # fmt: skip

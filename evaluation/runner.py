@@ -322,6 +322,18 @@ class Evaluation:
         return record
 
 
+def samples_noun(cfg: EvalConfig, out: Path) -> str:
+    """What the tables call the scored samples: "test samples", "val samples" (``--split``) or
+    "UVDB faces" (``--uvdb``); when they are rebuilt from ``out/metrics.csv``
+    (``--from-metrics``), as the run that computed them says in ``out/config.json``."""
+    split, uvdb = cfg.split, cfg.uvdb
+    saved = Path(out) / "config.json"
+    if cfg.from_metrics and saved.is_file():
+        run = json.loads(saved.read_text())
+        split, uvdb = run.get("split", split), run.get("uvdb", uvdb)
+    return "UVDB faces" if uvdb else f"{split} samples"
+
+
 def config_of_run(folder: Path) -> EvalConfig:
     """The ``EvalConfig`` that made the evaluation run ``folder``, rebuilt from its
     ``config.json`` (its ``out`` pointed nowhere and no progress bar), so that an analysis can

@@ -273,6 +273,7 @@ def test_table_commands_quick_end_to_end(tiny_dataset: Path, tmp_path: Path) -> 
         assert float(r["psnr"]) > 5.0
     md = (tmp_path / "mp" / "table.md").read_text()
     assert "Published figures on other data" in md and "| ±60° |" in md
+    assert "(face region, 2 test samples)" in md
     # The reflectance command reuses the cached inputs and sampler completions.
     stamp = {p: p.stat().st_mtime_ns for p in cache.rglob("*.npz")}
     rf = _run("evaluation.reflectance_psnr", *common, "--out", str(tmp_path / "rf"))
@@ -285,6 +286,11 @@ def test_table_commands_quick_end_to_end(tiny_dataset: Path, tmp_path: Path) -> 
     # --from-metrics rebuilds the same tables from metrics.csv alone.
     (tmp_path / "mp" / "table.md").unlink()
     again = _run("evaluation.multipie_table", "--from-metrics", "--out", str(tmp_path / "mp"))
+    assert again.returncode == 0, again.stderr
+    assert (tmp_path / "mp" / "table.md").read_text() == md
+    # ... and names the split the run that computed them used, not the command line's.
+    again = _run("evaluation.multipie_table", "--from-metrics", "--split", "val", "--out",
+                 str(tmp_path / "mp"))  # fmt: skip
     assert again.returncode == 0, again.stderr
     assert (tmp_path / "mp" / "table.md").read_text() == md
     # The ablation: the classical completions from the cache, the sampler's draws once.
@@ -358,7 +364,21 @@ def test_multipie_table_on_a_uvdb_folder(tiny_dataset: Path, tmp_path: Path) -> 
     assert all(r["psnr_diffuse_albedo"] == "nan" for r in rows)
     # Observed texels are exact copies of the truth here: the ceiling is the PNG's 8 bits.
     assert all(float(r["psnr_observed"]) > 45 for r in rows)
-    assert "| ±30° |" in (tmp_path / "mp" / "table.md").read_text()
+    md = (tmp_path / "mp" / "table.md").read_text()
+    assert "| ±30° |" in md and "(face region, 2 UVDB faces)" in md
+
+
+def test_tables_name_the_split_they_score(tmp_path: Path) -> None:
+    from evaluation.multipie_table import make_tables
+    from evaluation.runner import EvalConfig, samples_noun
+
+    assert samples_noun(EvalConfig(split="val"), tmp_path) == "val samples"
+    assert samples_noun(EvalConfig(uvdb=tmp_path), tmp_path) == "UVDB faces"
+    rows = [{"sample": s, "method": "mean", "yaw": 0, "family": "studio", "psnr": 20.0}
+            for s in ("a", "b", "c")]  # fmt: skip
+    titles = [t.title for t in make_tables(rows, noun=samples_noun(EvalConfig(split="val"),
+                                                                  tmp_path))]  # fmt: skip
+    assert "Texture completion against the multi-view truth (face region, 3 val samples)" in titles
 
 
 def test_choose_samples_skips_excluded_subjects_and_alternates_maps() -> None:
