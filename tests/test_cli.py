@@ -33,6 +33,23 @@ def test_invocation_names_the_running_command_and_the_checkout(capsys) -> None:
     assert capsys.readouterr().err.strip() == "pkg.cmd: error: --n must not be negative"
 
 
+def test_write_config_records_the_package_versions(tmp_path) -> None:
+    import json
+    import platform
+
+    import numpy
+    import scipy
+
+    record = cli.write_config(tmp_path / "config.json", _Config(n=2), extra=1)
+    assert json.loads((tmp_path / "config.json").read_text()) == record
+    assert record["n"] == 2 and record["extra"] == 1
+    env = record["environment"]
+    assert env["python"] == platform.python_version()
+    assert env["packages"]["numpy"] == numpy.__version__
+    assert env["packages"]["scipy"] == scipy.__version__
+    assert set(env["packages"]) == set(cli.RECORDED_PACKAGES)
+
+
 def test_table_main_prints_the_table_then_the_folder(tmp_path, capsys) -> None:
     def run(cfg: _Config):
         if cfg.n < 0:

@@ -12,9 +12,16 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-__all__ = ["cli_main", "invocation", "jsonable", "table_main", "write_config"]
+__all__ = ["cli_main", "environment", "invocation", "jsonable", "table_main", "write_config"]
 
 _command: list[str] | None = None  # the command line cli_main is running, for invocation()
+
+RECORDED_PACKAGES = ("numpy", "scipy", "scikit-image", "torch", "mitsuba", "drjit", "OpenEXR",
+                     "colour-science", "trimesh", "diffusers")  # fmt: skip
+"""The installed distributions whose versions an artefact's ``config.json`` records: those
+whose numerics its figures rest on (the set-up installs them unpinned from the registry, so
+two machines may differ; a rebuilt figure that moves in the last digit can be told apart from
+a changed result)."""
 
 
 def invocation() -> dict[str, str]:
@@ -36,6 +43,22 @@ def invocation() -> dict[str, str]:
     return {"command": command, "commit": commit}
 
 
+def environment() -> dict:
+    """``{"python": "3.x.y", "packages": {name: version or None (not installed)}}`` for
+    ``RECORDED_PACKAGES``, read from the installed distributions' metadata (nothing is
+    imported)."""
+    import platform
+    from importlib.metadata import PackageNotFoundError, version
+
+    packages: dict[str, str | None] = {}
+    for name in RECORDED_PACKAGES:
+        try:
+            packages[name] = version(name)
+        except PackageNotFoundError:
+            packages[name] = None
+    return {"python": platform.python_version(), "packages": packages}
+
+
 def jsonable(value):
     """A config value as JSON: paths as strings, tuples, lists and sets as lists, dicts by value
     (recursively); anything else as it is."""
@@ -50,12 +73,13 @@ def jsonable(value):
 
 def write_config(path: Path, cfg, **extra) -> dict:
     """``path`` (a config.json) written atomically: the dataclass ``cfg``'s fields, then
-    ``extra``, then ``invocation()`` (command and commit). Returns the record."""
+    ``extra``, then ``invocation()`` (command and commit) and ``environment()`` (the Python and
+    package versions). Returns the record."""
     from dataclasses import asdict
 
     from uvmaps.image_io import atomic_path
 
-    record = jsonable({**asdict(cfg), **extra, **invocation()})
+    record = jsonable({**asdict(cfg), **extra, **invocation(), "environment": environment()})
     with atomic_path(Path(path)) as tmp:
         tmp.write_text(json.dumps(record, indent=1, default=str) + "\n")
     return record
