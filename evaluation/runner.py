@@ -79,7 +79,7 @@ class EvalConfig:
     methods: tuple[str, ...] = M.CLASSICAL + M.SAMPLERS
     """Methods to run (classical baselines and the model's samplers)."""
     repaint_levels: int = 100
-    """RePaint's levels (jump length and count 10 x 10: about 9.6 model calls a level)."""
+    """RePaint's levels (jump length and count 10 x 10: 910 model calls at 100 levels)."""
     seamless: bool = True
     """Samplers: put the observed texels back with ``seamless_paste`` (no colour step at the
     mask edge); --no-seamless: a plain paste, as before."""
