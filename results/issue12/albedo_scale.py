@@ -33,8 +33,9 @@ from uvmaps.conventions import MAP_CHANNELS, from_network, linear_to_srgb, srgb_
 DATA = ROOT / "data" / "compact"
 
 
-def load(split: str) -> tuple[np.ndarray, np.ndarray]:
-    packed = PackedSplit(DATA, split, 64)
+def load(split: str, data: Path = DATA) -> tuple[np.ndarray, np.ndarray]:
+    """The 64 px maps (N, 64, 64, 10) in [0, 1] and face masks (N, 64, 64) of a split."""
+    packed = PackedSplit(data, split, 64)
     maps, masks = [], []
     for start in range(0, len(packed), 64):
         m, f = packed.batch(range(start, min(start + 64, len(packed))))

@@ -1,0 +1,163 @@
+"""``mean_sh`` with a learned light prior in place of its ridge (issue 12, goal 1a; a probe).
+
+    .venv/bin/python -m results.issue12.sh_prior > results/issue12/sh_prior.md
+    .venv/bin/python -m results.issue12.sh_prior --data data/compact_lights \
+        > results/issue12/sh_prior_lights.md     # the prior from 214 training lights
+
+``mean_sh`` (``evaluation.methods.mean_sh_texture``) relights the train mean texture by a
+9-coefficient spherical-harmonics shading per channel, fitted on the observed texels with a
+ridge that pulls bands 1-2 towards 0: what the view does not constrain, it sets to no light
+variation. The oracles of ``oracle_ceiling`` put almost all of the hidden-texture error in that
+extrapolated light. Here the pull is towards what the training lights do instead: a Gaussian
+prior over the 27 coefficients (9 per channel, channels correlated), their mean and covariance
+taken from the train split of ``data/compact``, each train sample's ratio lin(T) / lin(mean
+texture) fitted over its whole face (plain least squares: the whole face constrains all 9).
+The estimate is the posterior mode (MAP) of the coefficients given the observed texels, with
+the per-texel residual variance sigma^2 of those whole-face fits scaled by tau (the residual of
+a camera view, spatially correlated, is not white): tau chosen on the 8 val samples of
+``results/resample/val/jumps4`` (every yaw pooled). The train samples' normals: the mean of the
+val inputs' geometry normals (the layout's face, renormalised; the train faces' own geometry
+is not stored in ``packed/``). Scored as ``evaluation.multipie_table`` scores a completion on
+the 32 test samples of ``results/test32``, paired by sample with ``mean_sh`` and the best of
+goal 1a's three methods. Reads the inputs from the evaluation's cache; nothing is sampled.
+``--data data/compact_lights`` (``make dataset-compact-lights``: the same subjects, the train
+samples lit by 214 maps instead of 14) takes the prior from that train split instead; the mean
+texture stays ``data/compact``'s, the one ``mean_sh`` uses.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from evaluation.compare import paired
+from evaluation.methods import MEAN_SH_RIDGE, mean_sh_texture
+from evaluation.metrics import psnr_region
+from relightify.reconstruct.outputs import sh_basis
+from results.issue12.albedo_scale import load
+from results.issue12.blend_classical import CLASSICAL, TEST_RUN, VAL_RUN, completions
+from results.issue12.regression_ceiling import run_inputs
+from uvmaps.conventions import linear_to_srgb, srgb_to_linear
+
+TAUS = (0.3, 1.0, 3.0, 10.0, 30.0, 100.0, 300.0, 1000.0)
+EPS = 1e-6
+
+
+class LightPrior:
+    """A Gaussian prior over the (9, 3) SH coefficients of the shading ratio, from train maps."""
+
+    def __init__(self, textures: np.ndarray, masks: np.ndarray, mean_texture: np.ndarray,
+                 normals: np.ndarray) -> None:  # fmt: skip
+        self.lin_mean = np.maximum(srgb_to_linear(mean_texture).astype(np.float64), EPS)
+        basis = sh_basis(normals.astype(np.float64))
+        coefs, residual, count = [], 0.0, 0
+        for tex, face in zip(textures, masks, strict=True):
+            a = basis[face]
+            ratio = srgb_to_linear(tex.astype(np.float64))[face] / self.lin_mean[face]
+            c, *_ = np.linalg.lstsq(a, ratio, rcond=None)
+            coefs.append(c.T.ravel())  # channel-major: c[ch * 9 + k]
+            residual += float(((a @ c - ratio) ** 2).sum())
+            count += ratio.size
+        coefs = np.array(coefs)
+        self.mu = coefs.mean(0)
+        self.precision = np.linalg.inv(np.cov(coefs, rowvar=False) + 1e-9 * np.eye(27))
+        self.sigma2 = residual / count
+
+    def shading(self, basis: np.ndarray, known: np.ndarray, ratio: np.ndarray,
+                tau: float) -> np.ndarray:  # fmt: skip
+        """(res, res, 3) max(s(n), 0), s the MAP SH shading given ``ratio`` (M, 3) on ``known``."""
+        a = basis[known]
+        ata = a.T @ a / (tau * self.sigma2)
+        lhs = np.kron(np.eye(3), ata) + self.precision
+        rhs = np.concatenate([a.T @ ratio[:, ch] for ch in range(3)]) / (tau * self.sigma2)
+        c = np.linalg.solve(lhs, rhs + self.precision @ self.mu).reshape(3, 9).T
+        return np.maximum(basis @ c, 0.0)
+
+    def texture(self, partial: np.ndarray, known: np.ndarray, normals: np.ndarray,
+                tau: float) -> np.ndarray:  # fmt: skip
+        """The mean texture relit by the MAP shading, sRGB (res, res, 3), observed texels kept."""
+        basis = sh_basis(normals.astype(np.float64))
+        ratio = srgb_to_linear(partial.astype(np.float64))[known] / self.lin_mean[known]
+        fill = linear_to_srgb(np.clip(self.lin_mean * self.shading(basis, known, ratio, tau), 0, 1))
+        return np.where(known[..., None], partial, np.clip(fill, 0.0, 1.0))
+
+
+def _hidden(inputs: list, estimate, yaws: list[int]) -> dict[str, float]:
+    out = {}
+    for x in inputs:
+        vals = [psnr_region(estimate(x, y), x.fused_texture, x.hidden(y))
+                for y in yaws if y in x.partial]  # fmt: skip
+        out[x.sample_id] = float(np.mean(vals))
+    return out
+
+
+def _mean(scores: dict[str, float]) -> float:
+    return float(np.mean(list(scores.values())))
+
+
+def main(argv: list[str] | None = None) -> None:
+    from evaluation.runner import Evaluation, config_of_run
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=Path, default=Path("data/compact"),
+                    help="dataset whose train split gives the prior")  # fmt: skip
+    data = ap.parse_args(argv).data
+
+    val_inputs = run_inputs(VAL_RUN)
+    test_inputs, test = completions(TEST_RUN, CLASSICAL)
+    context = Evaluation(config_of_run(TEST_RUN)).context
+    mean_maps = context.mean_maps
+    mean_texture = mean_maps[..., :3]
+    normals = np.mean([x.geometry_normals for x in val_inputs], 0)
+    normals /= np.maximum(np.linalg.norm(normals, axis=-1, keepdims=True), EPS)
+    train, train_masks = load("train", data)
+    prior = LightPrior(train[..., :3], train_masks & context.layout_mask, mean_texture, normals)
+
+    def obs(x, y):
+        return x.known[y] & x.face_mask
+
+    def map_fill(tau):
+        return lambda x, y: prior.texture(x.partial[y], obs(x, y), x.normals(y), tau)
+
+    def mean_sh(x, y):
+        k = obs(x, y)
+        fill = mean_sh_texture(x.partial[y], k, x.normals(y), mean_texture, MEAN_SH_RIDGE)
+        return np.where(x.known[y][..., None], x.partial[y], fill)
+
+    val_yaws = list(val_inputs[0].partial)
+    scores = {t: _mean(_hidden(val_inputs, map_fill(t), val_yaws)) for t in TAUS}
+    tau = max(scores, key=scores.get)
+    val_mean_sh = _mean(_hidden(val_inputs, mean_sh, val_yaws))
+    yaws = list(test_inputs[0].partial)
+    print(f"`mean_sh` with a Gaussian light prior (module notes): the SH coefficients' prior "
+          f"from the {len(train)} train samples of {data} (whole-face residual sigma^2 "
+          f"{prior.sigma2:.3g}), tau chosen on the {len(val_inputs)} val samples of "
+          f"{VAL_RUN.parent} (every yaw pooled), hidden-texture PSNR dB on the "
+          f"{len(test_inputs)} test samples of {TEST_RUN.parent}; 95% intervals paired by "
+          "sample; best of three: the best on test of mean, mirror and biharmonic.\n")  # fmt: skip
+    print(f"Val hidden texture by tau: {', '.join(f'{t:g}: {v:.2f}' for t, v in scores.items())}"
+          f" (mean_sh: {val_mean_sh:.2f}); chosen tau {tau:g}.\n")  # fmt: skip
+    on_test = {t: _mean(_hidden(test_inputs, map_fill(t), yaws)) for t in TAUS}
+    print(f"Test hidden texture by tau, every yaw pooled (an oracle of the choice, not a "
+          f"method): {', '.join(f'{t:g}: {v:.2f}' for t, v in on_test.items())} (mean_sh: "
+          f"{_mean(_hidden(test_inputs, mean_sh, yaws)):.2f}).\n")  # fmt: skip
+    print("| yaw | best of three (test) | mean_sh | light prior | prior - best of three | "
+          "prior - mean_sh |")  # fmt: skip
+    print("|---|---|---|---|---|---|")
+    for yaw in yaws:
+        three = {m: {x.sample_id: psnr_region(test[m][i][list(x.partial).index(yaw)],
+                                              x.fused_texture, x.hidden(yaw))
+                     for i, x in enumerate(test_inputs)} for m in CLASSICAL}  # fmt: skip
+        top = max(CLASSICAL, key=lambda m: _mean(three[m]))
+        base = _hidden(test_inputs, mean_sh, [yaw])
+        ours = _hidden(test_inputs, map_fill(tau), [yaw])
+        d = [paired("t", ref, ours) for ref in (three[top], base)]
+        cells = " | ".join(f"{v.diff:+.2f} [{v.low:+.2f}, {v.high:+.2f}]" for v in d)
+        print(f"| {yaw} | {_mean(three[top]):.2f} ({top}) | {_mean(base):.2f} | "
+              f"{_mean(ours):.2f} | {cells} |")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
