@@ -3,6 +3,8 @@
     .venv/bin/python -m results.issue12.sh_prior > results/issue12/sh_prior.md
     .venv/bin/python -m results.issue12.sh_prior --data data/compact_lights \
         > results/issue12/sh_prior_lights.md     # the prior from 214 training lights
+    .venv/bin/python -m results.issue12.sh_prior --oracle-test-lights \
+        > results/issue12/sh_prior_oracle.md     # the prior from the test lights (an oracle)
 
 ``mean_sh`` (``evaluation.methods.mean_sh_texture``) relights the train mean texture by a
 9-coefficient spherical-harmonics shading per channel, fitted on the observed texels with a
@@ -22,7 +24,10 @@ the 32 test samples of ``results/test32``, paired by sample with ``mean_sh`` and
 goal 1a's three methods. Reads the inputs from the evaluation's cache; nothing is sampled.
 ``--data data/compact_lights`` (``make dataset-compact-lights``: the same subjects, the train
 samples lit by 214 maps instead of 14) takes the prior from that train split instead; the mean
-texture stays ``data/compact``'s, the one ``mean_sh`` uses.
+texture stays ``data/compact``'s, the one ``mean_sh`` uses. ``--oracle-test-lights`` is an
+oracle, not a method: the prior from the test split's own samples, less every sample of the 32
+scored subjects (other faces under the test maps themselves), which bounds what any prior over
+the light can do here.
 """
 
 from __future__ import annotations
@@ -35,6 +40,7 @@ import numpy as np
 from evaluation.compare import paired
 from evaluation.methods import MEAN_SH_RIDGE, mean_sh_texture
 from evaluation.metrics import psnr_region
+from relightify.data import PackedSplit
 from relightify.reconstruct.outputs import sh_basis
 from results.issue12.albedo_scale import load
 from results.issue12.blend_classical import CLASSICAL, TEST_RUN, VAL_RUN, completions
@@ -43,6 +49,7 @@ from uvmaps.conventions import linear_to_srgb, srgb_to_linear
 
 TAUS = (0.3, 1.0, 3.0, 10.0, 30.0, 100.0, 300.0, 1000.0)
 EPS = 1e-6
+ORACLE_NOTE = " (an oracle: every test sample of the unscored subjects, lit by the test maps)"
 
 
 class LightPrior:
@@ -103,7 +110,11 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, default=Path("data/compact"),
                     help="dataset whose train split gives the prior")  # fmt: skip
-    data = ap.parse_args(argv).data
+    ap.add_argument("--oracle-test-lights", action="store_true",
+                    help="an oracle: the prior from the test split's samples of the "
+                         "unscored subjects (the test lights themselves)")  # fmt: skip
+    args = ap.parse_args(argv)
+    data, oracle = args.data, args.oracle_test_lights
 
     val_inputs = run_inputs(VAL_RUN)
     test_inputs, test = completions(TEST_RUN, CLASSICAL)
@@ -112,7 +123,13 @@ def main(argv: list[str] | None = None) -> None:
     mean_texture = mean_maps[..., :3]
     normals = np.mean([x.geometry_normals for x in val_inputs], 0)
     normals /= np.maximum(np.linalg.norm(normals, axis=-1, keepdims=True), EPS)
-    train, train_masks = load("train", data)
+    split = "test" if oracle else "train"
+    train, train_masks = load(split, data)
+    if oracle:  # leave out every sample of a scored subject: other faces under the same lights
+        scored = {x.sample_id.rsplit("_", 1)[0] for x in test_inputs}
+        ids = PackedSplit(data, split, 64).ids
+        keep = np.array([i.rsplit("_", 1)[0] not in scored for i in ids])
+        train, train_masks = train[keep], train_masks[keep]
     prior = LightPrior(train[..., :3], train_masks & context.layout_mask, mean_texture, normals)
 
     def obs(x, y):
@@ -132,7 +149,9 @@ def main(argv: list[str] | None = None) -> None:
     val_mean_sh = _mean(_hidden(val_inputs, mean_sh, val_yaws))
     yaws = list(test_inputs[0].partial)
     print(f"`mean_sh` with a Gaussian light prior (module notes): the SH coefficients' prior "
-          f"from the {len(train)} train samples of {data} (whole-face residual sigma^2 "
+          f"from the {len(train)} {split} samples of {data}"
+          f"{ORACLE_NOTE if oracle else ''}"
+          f" (whole-face residual sigma^2 "
           f"{prior.sigma2:.3g}), tau chosen on the {len(val_inputs)} val samples of "
           f"{VAL_RUN.parent} (every yaw pooled), hidden-texture PSNR dB on the "
           f"{len(test_inputs)} test samples of {TEST_RUN.parent}; 95% intervals paired by "
