@@ -35,11 +35,11 @@ from results.issue12.blend_classical import (
 PARTNERS = (*CLASSICAL, "mean_sh")
 
 
-def _mean(scores: dict[str, float]) -> float:
+def avg(scores: dict[str, float]) -> float:
     return float(np.mean(list(scores.values())))
 
 
-def _cell(d) -> str:
+def cell(d) -> str:
     return f"{d.diff:+.2f} [{d.low:+.2f}, {d.high:+.2f}]"
 
 
@@ -64,18 +64,18 @@ def main() -> None:
         best = (-np.inf, None, None)
         for c in PARTNERS:
             for w in WEIGHTS:
-                s = _mean(hidden_psnr(val_inputs, w * val["mcg_ddim"] + (1 - w) * val[c], pooled))
+                s = avg(hidden_psnr(val_inputs, w * val["mcg_ddim"] + (1 - w) * val[c], pooled))
                 if s > best[0]:
                     best = (s, c, w)
         _, c, w = best
         on_test = {m: hidden_psnr(test_inputs, test[m], [yaw]) for m in methods}
-        top = max(CLASSICAL, key=lambda m: _mean(on_test[m]))
+        top = max(CLASSICAL, key=lambda m: avg(on_test[m]))
         mixed = hidden_psnr(test_inputs, w * test["mcg_ddim"] + (1 - w) * test[c], [yaw])
         rho = error_correlation(test_inputs, test["mcg_ddim"], test[c], yaw)
         diffs = [paired("t", on_test[m], mixed) for m in (top, "mean_sh", "mcg_ddim")]
-        print(f"| {yaw} | {c}, {w:g} | {rho:.2f} | {_mean(on_test[top]):.2f} ({top}) | "
-              f"{_mean(on_test['mean_sh']):.2f} | {_mean(on_test['mcg_ddim']):.2f} | "
-              f"{_mean(mixed):.2f} | {' | '.join(_cell(d) for d in diffs)} |")  # fmt: skip
+        print(f"| {yaw} | {c}, {w:g} | {rho:.2f} | {avg(on_test[top]):.2f} ({top}) | "
+              f"{avg(on_test['mean_sh']):.2f} | {avg(on_test['mcg_ddim']):.2f} | "
+              f"{avg(mixed):.2f} | {' | '.join(cell(d) for d in diffs)} |")  # fmt: skip
         half = hidden_psnr(test_inputs, 0.5 * test["mcg_ddim"] + 0.5 * test["mean_sh"], [yaw])
         rho_sh = error_correlation(test_inputs, test["mcg_ddim"], test["mean_sh"], yaw)
         halves.append((yaw, rho_sh, half, [paired("t", on_test[m], half)
@@ -85,8 +85,8 @@ def main() -> None:
           "blend - default |")  # fmt: skip
     print("|---|---|---|---|---|---|")
     for yaw, rho, half, diffs in halves:
-        print(f"| {yaw} | {rho:.2f} | {_mean(half):.2f} | "
-              f"{' | '.join(_cell(d) for d in diffs)} |")  # fmt: skip
+        print(f"| {yaw} | {rho:.2f} | {avg(half):.2f} | "
+              f"{' | '.join(cell(d) for d in diffs)} |")  # fmt: skip
 
 
 if __name__ == "__main__":

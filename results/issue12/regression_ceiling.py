@@ -38,6 +38,7 @@ import numpy as np
 import torch
 
 from evaluation.compare import paired
+from evaluation.methods import SAMPLERS
 from evaluation.metrics import psnr_region
 from relightify.image_metrics import psnr
 from results.issue12.albedo_scale import load  # (N, H, W, 10) maps in [0, 1], face masks
@@ -128,7 +129,10 @@ def cached_run(
     maps (res, res, 10) the run used."""
     from evaluation.runner import Evaluation, config_of_run
 
-    ev = Evaluation(replace(config_of_run(folder), methods=methods))
+    cfg = config_of_run(folder)
+    if not any(m in SAMPLERS for m in methods):  # the run's sampler settings name no method here
+        cfg = replace(cfg, sampler_param=())
+    ev = Evaluation(replace(cfg, methods=methods))
     inputs = [ev.inputs(record, index) for index, record in enumerate(ev.records)]
     maps = {m: np.stack([ev.completions(m, x, i)["maps"] for i, x in enumerate(inputs)])
             for m in methods}  # fmt: skip

@@ -38,13 +38,17 @@ from pathlib import Path
 import numpy as np
 
 from evaluation.compare import paired
-from evaluation.methods import MEAN_SH_RIDGE, mean_sh_texture
-from evaluation.metrics import psnr_region
 from relightify.data import PackedSplit
 from relightify.reconstruct.outputs import sh_basis
 from results.issue12.albedo_scale import load
-from results.issue12.blend_classical import CLASSICAL, TEST_RUN, VAL_RUN, completions
-from results.issue12.regression_ceiling import run_inputs
+from results.issue12.blend_classical import (
+    CLASSICAL,
+    TEST_RUN,
+    VAL_RUN,
+    completions,
+    hidden_psnr,
+)
+from results.issue12.blend_mean_sh import avg, cell
 from uvmaps.conventions import linear_to_srgb, srgb_to_linear
 
 TAUS = (0.3, 1.0, 3.0, 10.0, 30.0, 100.0, 300.0, 1000.0)
@@ -91,19 +95,6 @@ class LightPrior:
         return np.where(known[..., None], partial, np.clip(fill, 0.0, 1.0))
 
 
-def _hidden(inputs: list, estimate, yaws: list[int]) -> dict[str, float]:
-    out = {}
-    for x in inputs:
-        vals = [psnr_region(estimate(x, y), x.fused_texture, x.hidden(y))
-                for y in yaws if y in x.partial]  # fmt: skip
-        out[x.sample_id] = float(np.mean(vals))
-    return out
-
-
-def _mean(scores: dict[str, float]) -> float:
-    return float(np.mean(list(scores.values())))
-
-
 def main(argv: list[str] | None = None) -> None:
     from evaluation.runner import Evaluation, config_of_run
 
@@ -116,8 +107,8 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     data, oracle = args.data, args.oracle_test_lights
 
-    val_inputs = run_inputs(VAL_RUN)
-    test_inputs, test = completions(TEST_RUN, CLASSICAL)
+    val_inputs, val = completions(VAL_RUN, ("mean_sh",))
+    test_inputs, test = completions(TEST_RUN, (*CLASSICAL, "mean_sh"))
     context = Evaluation(config_of_run(TEST_RUN)).context
     mean_maps = context.mean_maps
     mean_texture = mean_maps[..., :3]
@@ -132,22 +123,17 @@ def main(argv: list[str] | None = None) -> None:
         train, train_masks = train[keep], train_masks[keep]
     prior = LightPrior(train[..., :3], train_masks & context.layout_mask, mean_texture, normals)
 
-    def obs(x, y):
-        return x.known[y] & x.face_mask
-
-    def map_fill(tau):
-        return lambda x, y: prior.texture(x.partial[y], obs(x, y), x.normals(y), tau)
-
-    def mean_sh(x, y):
-        k = obs(x, y)
-        fill = mean_sh_texture(x.partial[y], k, x.normals(y), mean_texture, MEAN_SH_RIDGE)
-        return np.where(x.known[y][..., None], x.partial[y], fill)
+    def fills(inputs: list, tau: float) -> np.ndarray:
+        """(N, yaws, res, res, 3) the prior's completion of every view of ``inputs``."""
+        return np.stack([[prior.texture(x.partial[y], x.known[y] & x.face_mask, x.normals(y), tau)
+                          for y in x.partial] for x in inputs])  # fmt: skip
 
     val_yaws = list(val_inputs[0].partial)
-    scores = {t: _mean(_hidden(val_inputs, map_fill(t), val_yaws)) for t in TAUS}
+    scores = {t: avg(hidden_psnr(val_inputs, fills(val_inputs, t), val_yaws)) for t in TAUS}
     tau = max(scores, key=scores.get)
-    val_mean_sh = _mean(_hidden(val_inputs, mean_sh, val_yaws))
+    val_mean_sh = avg(hidden_psnr(val_inputs, val["mean_sh"], val_yaws))
     yaws = list(test_inputs[0].partial)
+    on_test = {t: fills(test_inputs, t) for t in TAUS}
     print(f"`mean_sh` with a Gaussian light prior (module notes): the SH coefficients' prior "
           f"from the {len(train)} {split} samples of {data}"
           f"{ORACLE_NOTE if oracle else ''}"
@@ -158,24 +144,21 @@ def main(argv: list[str] | None = None) -> None:
           "sample; best of three: the best on test of mean, mirror and biharmonic.\n")  # fmt: skip
     print(f"Val hidden texture by tau: {', '.join(f'{t:g}: {v:.2f}' for t, v in scores.items())}"
           f" (mean_sh: {val_mean_sh:.2f}); chosen tau {tau:g}.\n")  # fmt: skip
-    on_test = {t: _mean(_hidden(test_inputs, map_fill(t), yaws)) for t in TAUS}
+    pooled = {t: avg(hidden_psnr(test_inputs, f, yaws)) for t, f in on_test.items()}
     print(f"Test hidden texture by tau, every yaw pooled (an oracle of the choice, not a "
-          f"method): {', '.join(f'{t:g}: {v:.2f}' for t, v in on_test.items())} (mean_sh: "
-          f"{_mean(_hidden(test_inputs, mean_sh, yaws)):.2f}).\n")  # fmt: skip
+          f"method): {', '.join(f'{t:g}: {v:.2f}' for t, v in pooled.items())} (mean_sh: "
+          f"{avg(hidden_psnr(test_inputs, test['mean_sh'], yaws)):.2f}).\n")  # fmt: skip
     print("| yaw | best of three (test) | mean_sh | light prior | prior - best of three | "
           "prior - mean_sh |")  # fmt: skip
     print("|---|---|---|---|---|---|")
     for yaw in yaws:
-        three = {m: {x.sample_id: psnr_region(test[m][i][list(x.partial).index(yaw)],
-                                              x.fused_texture, x.hidden(yaw))
-                     for i, x in enumerate(test_inputs)} for m in CLASSICAL}  # fmt: skip
-        top = max(CLASSICAL, key=lambda m: _mean(three[m]))
-        base = _hidden(test_inputs, mean_sh, [yaw])
-        ours = _hidden(test_inputs, map_fill(tau), [yaw])
-        d = [paired("t", ref, ours) for ref in (three[top], base)]
-        cells = " | ".join(f"{v.diff:+.2f} [{v.low:+.2f}, {v.high:+.2f}]" for v in d)
-        print(f"| {yaw} | {_mean(three[top]):.2f} ({top}) | {_mean(base):.2f} | "
-              f"{_mean(ours):.2f} | {cells} |")  # fmt: skip
+        three = {m: hidden_psnr(test_inputs, test[m], [yaw]) for m in CLASSICAL}
+        top = max(CLASSICAL, key=lambda m: avg(three[m]))
+        base = hidden_psnr(test_inputs, test["mean_sh"], [yaw])
+        ours = hidden_psnr(test_inputs, on_test[tau], [yaw])
+        cells = " | ".join(cell(paired("t", ref, ours)) for ref in (three[top], base))
+        print(f"| {yaw} | {avg(three[top]):.2f} ({top}) | {avg(base):.2f} | "
+              f"{avg(ours):.2f} | {cells} |")  # fmt: skip
 
 
 if __name__ == "__main__":
