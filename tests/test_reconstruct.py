@@ -258,6 +258,63 @@ def test_turned_camera_equals_a_camera_orbiting_the_head() -> None:
                        atol=1e-6)  # fmt: skip
 
 
+def test_paint_holes_paints_enclosed_gaps_only() -> None:
+    from relightify.reconstruct.views import paint_holes
+
+    yy, xx = np.mgrid[:40, :40]
+    r = np.hypot(yy - 20, xx - 20)
+    covered = (r < 15) & (r >= 5)  # a ring: its inside (r < 5) is a hole
+    covered[18:22, 30:] = False  # a notch cut to the image edge: open, not a hole
+    image = np.random.default_rng(0).uniform(0.2, 1.0, (40, 40, 3)).astype(np.float32)
+    out = paint_holes(image, covered, 0.03)
+    hole = r < 5
+    assert np.all(out[hole] == np.float32(0.03))
+    assert np.array_equal(out[~hole], image[~hole])  # silhouette, notch and outside kept
+
+
+def test_preview_camera_frames_the_head_from_any_distance() -> None:
+    """The preview's square camera keeps the fitted camera's orientation and distance and
+    holds the whole head, which fills the frame alike at 0.5 m and at 5 m."""
+    from relightify.reconstruct.outputs import _square_camera
+
+    _, mesh, _ = synthetic_face(FaceModel.default(), SIZE, yaw_deg=0.0)
+    centre = mesh.vertices.mean(0)
+    radius = float(np.linalg.norm(mesh.vertices - centre, axis=1).max())
+    heights = []
+    for distance in (0.5, 1.5, 5.0):
+        eye = tuple(centre + np.array([0.05, 0.02, distance]))
+        fitted = Camera.look_at(eye, tuple(centre + 0.01), fov_x_deg=30.0, width=300, height=200)
+        cam = _square_camera(fitted, centre, 128, radius)
+        assert np.allclose(cam.R, fitted.R)
+        assert np.isclose(
+            np.linalg.norm(cam.centre - centre), np.linalg.norm(fitted.centre - centre)
+        )
+        px = cam.project(mesh.vertices)
+        assert px.min() > 0 and px.max() < 128  # the whole head is in the frame
+        assert np.allclose(cam.project(centre[None])[0], 64.0)  # aimed at the head's centre
+        heights.append(np.ptp(px[:, 1]) / 128)
+    assert min(heights) > 0.6 and max(heights) - min(heights) < 0.05, heights
+
+
+def test_frontal_views_paint_the_eye_sockets_and_mouth(scene) -> None:
+    """The face mesh has holes (eye sockets, mouth, nostrils); a textured view with ``holes``
+    paints what is seen through them and nothing else, one without shows the background."""
+    from relightify.reconstruct.views import textured_view
+
+    mesh = scene["mesh"]
+    centre = mesh.vertices.mean(0)
+    cam = Camera.look_at(tuple(centre + np.array([0.0, 0.0, 0.6])), tuple(centre), fov_x_deg=28.0,
+                         width=SIZE, height=SIZE)  # fmt: skip
+    texture = np.full((64, 64, 3), 0.6, np.float32)
+    plain = textured_view(mesh, texture, cam, 1.0)
+    painted = textured_view(mesh, texture, cam, 1.0, holes=0.03)
+    changed = np.any(plain != painted, -1)
+    assert changed.sum() > 20  # the sockets and the mouth are seen through
+    assert np.all(plain[changed] == 1.0) and np.all(painted[changed] == np.float32(0.03))
+    covered = geometry_buffers(mesh, cam).covered
+    assert not np.any(changed & covered)  # no surface pixel is painted
+
+
 def test_albedo_detail_takes_the_photos_detail_and_not_its_shading() -> None:
     from relightify.reconstruct.outputs import albedo_detail
     from uvmaps.conventions import linear_to_srgb

@@ -190,12 +190,20 @@ def export_maps(
 
 
 def relit_render(
-    mesh, maps: dict, camera, envmap_name: str, spp: int, background: np.ndarray | None = None
+    mesh,
+    maps: dict,
+    camera,
+    envmap_name: str,
+    spp: int,
+    background: np.ndarray | None = None,
+    holes: float | None = None,
 ) -> np.ndarray:
     """Mitsuba's render of the reflectance maps under a shipped map (normalised to mean
     radiance 1, as the dataset's maps are) from ``camera``, camera-encoded as the texture is:
     (H, W, 3) in [0, 1]; with ``background`` (an (H, W, 3) image in [0, 1]), the face is
-    composited over it instead of over the environment."""
+    composited over it instead of over the environment. The holes through the face (eye
+    sockets, mouth, nostrils) show what is behind, or with ``holes`` that grey level
+    (``views.paint_holes``)."""
     from datagen.camera import render_camera
     from datagen.uv_bake import SkinMaps
     from envmaps import DEFAULT_FOLDER, normalise_exposure, read_envmap
@@ -210,7 +218,11 @@ def relit_render(
     image = camera_encode(render.image)
     if background is not None:
         image = np.where(render.covered[..., None], image, background)
-    return image
+    if holes is None:
+        return image
+    from relightify.reconstruct.views import paint_holes
+
+    return paint_holes(image, render.covered, holes)
 
 
 def write_renders(
@@ -221,12 +233,13 @@ def write_renders(
     (res, res, 10) standard deviation of the completions, or None for one completion."""
     from PIL import Image
 
-    from relightify.reconstruct.views import textured_view, turned_camera
+    from relightify.reconstruct.views import HOLE_GREY, textured_view, turned_camera
     from uvmaps.figures import image_grid
     from uvmaps.image_io import write_png
 
     image = photo.image.astype(np.float32) / 255.0
     centre = mesh.vertices.mean(0).astype(np.float64)
+    radius = float(np.linalg.norm(mesh.vertices - centre, axis=1).max())
     texture = final["texture"]
     names = []
     input_view = textured_view(mesh, texture, fit.camera, background=image)
@@ -242,8 +255,12 @@ def write_renders(
     detected = np.asarray(fit.detected_landmarks)
     draw_points(overlay, detected, (0.1, 1.0, 0.1))
     draw_points(overlay, fitted, (1.0, 0.2, 0.2))
-    head = _square_camera(fit.camera, centre, 256)
-    thumbs = [relit_render(mesh, final, head, name, cfg.render_spp) for name in cfg.preview_envmaps]
+    head = _square_camera(fit.camera, centre, 256, radius)
+    # The preview's and turntable's views paint the holes through the face dark (the mesh has
+    # no eyeballs or mouth interior); render_yaw30.png and render_relit.png keep what is behind
+    # them, as issue 13's identity figures were measured (README, "Reconstruction from a photo").
+    thumbs = [relit_render(mesh, final, head, name, cfg.render_spp, holes=HOLE_GREY)
+              for name in cfg.preview_envmaps]  # fmt: skip
     shown = region_hi[..., None]
     row1 = {"input": image, "landmarks (green) / fit (red)": overlay,
             "partial texture": np.where(known_hi[..., None], partial_hi, 0.0),
@@ -257,7 +274,8 @@ def write_renders(
             s = std[..., c0:c1].mean(-1)
             row3[f"{name} std (x4)"] = np.clip(4.0 * s, 0.0, 1.0)
     row4 = {f"relit: {n}": t for n, t in zip(cfg.preview_envmaps, thumbs, strict=True)}
-    row4["textured, 30 deg"] = textured_view(mesh, texture, turned_camera(head, centre, 30.0))
+    row4["textured, 30 deg"] = textured_view(mesh, texture, turned_camera(head, centre, 30.0),
+                                              holes=HOLE_GREY)  # fmt: skip
     rows = [row1, row2, *([row3] if row3 else []), row4]
     image_grid(out / "preview.png", rows, title=f"{photo.path.name}: reconstruction")
     names.append("preview.png")
@@ -265,9 +283,10 @@ def write_renders(
     if cfg.turntable_frames > 0:
         frames = []
         size = min(256, max(fit.camera.width, fit.camera.height))
-        cam = _square_camera(fit.camera, centre, size)
+        cam = _square_camera(fit.camera, centre, size, radius)
         for yaw in np.linspace(-60.0, 60.0, cfg.turntable_frames):
-            view = textured_view(mesh, texture, turned_camera(cam, centre, float(yaw)), 1.0)
+            view = textured_view(mesh, texture, turned_camera(cam, centre, float(yaw)), 1.0,
+                                 HOLE_GREY)  # fmt: skip
             frames.append(Image.fromarray((np.clip(view, 0, 1) * 255 + 0.5).astype(np.uint8)))
         frames += frames[-2:0:-1]
         frames[0].save(out / "turntable.gif", save_all=True, append_images=frames[1:],
@@ -276,16 +295,19 @@ def write_renders(
     return names
 
 
-def _square_camera(camera, centre: np.ndarray, size: int):
-    """A size x size camera at the fitted camera's pose and distance, aimed at the head's
-    centre with a 20 degree field of view (a head fills most of it at portrait distances)."""
+def _square_camera(camera, centre: np.ndarray, size: int, radius: float, margin: float = 1.1):
+    """A size x size camera at the fitted camera's orientation and distance, aimed at the
+    head's ``centre``, its field of view the cone that holds the sphere of ``radius`` (the
+    mesh's farthest vertex from the centre) with ``margin``: the head fills the frame at any
+    photo's distance (the photo's perspective is kept)."""
     from datagen.camera import Camera
 
     R = np.asarray(camera.R, np.float64)
     eye = camera.centre
     distance = float(np.linalg.norm(centre - eye))
     new_eye = centre - R[2] * distance
-    fx = 0.5 * size / np.tan(np.radians(20.0) / 2)
+    half = np.arcsin(min(margin * radius / max(distance, 1e-9), 0.99))
+    fx = 0.5 * size / np.tan(half)
     K = np.array([[fx, 0, size / 2], [0, fx, size / 2], [0, 0, 1]])
     return Camera(K, R, -R @ new_eye, size, size)
 

@@ -18,7 +18,25 @@ from datagen.scene import mitsuba_mesh
 from mitsuba_backend import load_mitsuba
 from relightify.reconstruct.unwrap import bilinear
 
-__all__ = ["geometry_buffers", "textured_view", "turned_camera"]
+__all__ = ["HOLE_GREY", "geometry_buffers", "paint_holes", "textured_view", "turned_camera"]
+
+HOLE_GREY = 0.03
+"""Grey level of the see-through holes (:func:`paint_holes`) in views without a photo behind
+the face: the mesh has no eyeballs, mouth interior or nostril walls (the model's face region
+leaves those triangles out), so a dark cavity stands in for them instead of the background
+seen through the head."""
+
+
+def paint_holes(image: np.ndarray, covered: np.ndarray, level: float = HOLE_GREY) -> np.ndarray:
+    """A copy of ``image`` (H, W, C) whose pixels of the holes of the ``covered`` (H, W) mask
+    (uncovered pixels that the covered ones enclose: eye sockets, mouth, nostrils seen through
+    the face) are ``level``; pixels outside the silhouette are kept."""
+    from scipy.ndimage import binary_fill_holes
+
+    holes = binary_fill_holes(covered) & ~covered
+    out = np.array(image, copy=True)
+    out[holes] = level
+    return out
 
 
 def geometry_buffers(mesh: MeshData, camera: Camera, image: np.ndarray | None = None):
@@ -34,10 +52,16 @@ def geometry_buffers(mesh: MeshData, camera: Camera, image: np.ndarray | None = 
 
 
 def textured_view(
-    mesh: MeshData, texture: np.ndarray, camera: Camera, background: np.ndarray | float = 1.0
+    mesh: MeshData,
+    texture: np.ndarray,
+    camera: Camera,
+    background: np.ndarray | float = 1.0,
+    holes: float | None = None,
 ) -> np.ndarray:
     """The mesh with ``texture`` (R, R, C) in [0, 1] (row 0 at v = 1) seen through ``camera``,
-    over ``background`` (an (H, W, C) image, or a grey level): (H, W, C) float32."""
+    over ``background`` (an (H, W, C) image, or a grey level): (H, W, C) float32. The holes
+    through the face show the background, or with ``holes`` that grey level
+    (:func:`paint_holes`)."""
     buffers = geometry_buffers(mesh, camera)
     h, w = buffers.triangle.shape
     res_y, res_x = texture.shape[:2]
@@ -49,7 +73,7 @@ def textured_view(
     else:
         out = np.array(background, np.float32, copy=True)
     out[covered] = colours
-    return out
+    return out if holes is None else paint_holes(out, covered, holes)
 
 
 def turned_camera(camera: Camera, centre: np.ndarray, yaw_deg: float) -> Camera:
