@@ -125,8 +125,8 @@ class ReconstructConfig:
     preview_envmaps: tuple[str, ...] = ("overcast_01", "sunsky_elev30_az120_t3")
     """Shipped environment maps of the relit panels of ``preview.png``."""
     render_spp: int = 128
-    """Samples per pixel of the relit renders (128: half the Monte Carlo noise of 32, about 4 s
-    more a photo; ``benchmarks/bench_relit_spp.py``)."""
+    """Samples per pixel of the relit renders (128 has half the Monte Carlo noise of 32;
+    ``benchmarks/bench_relit_spp.py`` measures noise and cost)."""
     turntable_frames: int = 24
     """Frames of ``turntable.gif`` (0: none)."""
     threads: int | None = None
