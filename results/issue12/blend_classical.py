@@ -23,7 +23,7 @@ import numpy as np
 
 from evaluation.compare import paired
 from evaluation.metrics import psnr_region
-from results.issue12.regression_ceiling import cached_run
+from results.issue12.regression_ceiling import cached_run, cell
 from uvmaps.conventions import MAP_CHANNELS
 
 VAL_RUN = Path("results/resample/val/jumps4/multipie_table")
@@ -94,7 +94,7 @@ def main() -> None:
             paired("t", on_test["mcg_ddim"], mixed),
         )
         rho = error_correlation(test_inputs, test["mcg_ddim"], test[c], yaw)
-        cells = [f"{d.diff:+.2f} [{d.low:+.2f}, {d.high:+.2f}]" for d in (vs_best, vs_default)]
+        cells = [cell(d) for d in (vs_best, vs_default)]
         print(
             f"| {yaw} | {c}, {w:g} | {rho:.2f} | {vs_best.mean_a:.2f} ({top}) | "
             f"{vs_default.mean_a:.2f} | {vs_best.mean_b:.2f} | {cells[0]} | {cells[1]} |"

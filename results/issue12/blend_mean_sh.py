@@ -31,16 +31,13 @@ from results.issue12.blend_classical import (
     error_correlation,
     hidden_psnr,
 )
+from results.issue12.regression_ceiling import cell
 
 PARTNERS = (*CLASSICAL, "mean_sh")
 
 
 def avg(scores: dict[str, float]) -> float:
     return float(np.mean(list(scores.values())))
-
-
-def cell(d) -> str:
-    return f"{d.diff:+.2f} [{d.low:+.2f}, {d.high:+.2f}]"
 
 
 def main() -> None:

@@ -35,7 +35,14 @@ from evaluation.metrics import psnr_region
 from evaluation.runner import read_metrics
 from relightify.data import mirror_maps
 from results.issue12.albedo_scale import load
-from results.issue12.regression_ceiling import SHORT, TARGETS, TEST_RUN, VAL_RUN, run_inputs
+from results.issue12.regression_ceiling import (
+    SHORT,
+    TARGETS,
+    TEST_RUN,
+    VAL_RUN,
+    cell,
+    run_inputs,
+)
 from uvmaps.conventions import MAP_CHANNELS
 
 STEPS = 6000
@@ -200,7 +207,7 @@ def main() -> None:
             refs[n] = (mean_s, {r["sample"]: float(r[f"psnr_{n}"]) for r in here}, SHORT[n])
         for key, (ref, default, label) in refs.items():
             a, b = paired(key, ref, s[key]), paired(key, default, s[key])
-            cells = [f"{d.diff:+.2f} [{d.low:+.2f}, {d.high:+.2f}]" for d in (a, b)]
+            cells = [cell(d) for d in (a, b)]
             print(
                 f"| {yaw} | {label} | {a.mean_a:.2f} | {b.mean_a:.2f} | {a.mean_b:.2f} | "
                 f"{cells[0]} | {cells[1]} |"

@@ -161,7 +161,8 @@ def hidden_scores(pred: np.ndarray, inputs_list: list, yaw: int) -> list[float]:
             for q, i in zip(p, inputs_list, strict=True)]  # fmt: skip
 
 
-def _cells(d) -> str:
+def cell(d) -> str:
+    """A paired difference (``evaluation.compare.paired``) as a table cell: "+d [+low, +high]"."""
     return f"{d.diff:+.2f} [{d.low:+.2f}, {d.high:+.2f}]"
 
 
@@ -208,7 +209,7 @@ def camera_view(
             refl.append(
                 f"| {yaw} | {seen.sum()} ({share:.0%}) | {SHORT[n]} (alpha {alpha:g}) | "
                 f"{vs_mean.mean_a:.2f} | {vs_mean.mean_b:.2f} | {vs_default.mean_a:.2f} | "
-                f"{_cells(vs_mean)} | {_cells(vs_default)} |"
+                f"{cell(vs_mean)} | {cell(vs_default)} |"
             )
         val_psnr = [np.mean(hidden_scores(ridge.predict(k_va, "texture", al), val_inputs, yaw))
                     for al in ALPHAS]  # fmt: skip
@@ -222,7 +223,7 @@ def camera_view(
         vs_best, vs_default = paired("t", by[best], ridge_s), paired("t", by["mcg_ddim"], ridge_s)
         tex.append(
             f"| {yaw} | {vs_best.mean_a:.2f} ({best}) | {vs_best.mean_b:.2f} (alpha {alpha:g}) | "
-            f"{vs_default.mean_a:.2f} | {_cells(vs_best)} | {_cells(vs_default)} |"
+            f"{vs_default.mean_a:.2f} | {cell(vs_best)} | {cell(vs_default)} |"
         )
     return refl, tex
 

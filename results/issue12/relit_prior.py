@@ -29,10 +29,10 @@ from evaluation.compare import paired
 from evaluation.methods import mean_sh_texture, sampler_draws
 from evaluation.metrics import psnr_region
 from evaluation.runner import Evaluation, batch_of, config_of_run, read_metrics
+from results.issue12.blend_classical import CLASSICAL, TEST_RUN
+from results.issue12.regression_ceiling import cell
 
-TEST_RUN = Path("results/test32/multipie_table")
 DRAWS = Path("out/relit_prior")
-CLASSICAL = ("mean", "mirror", "biharmonic")
 
 
 def draws(ev: Evaluation, inputs, index: int) -> np.ndarray:
@@ -83,7 +83,7 @@ def main() -> None:
         cells = []
         for a in ("mean_sh", "mcg_ddim"):
             d = paired("t", by[a], relit[yaw])
-            cells.append(f"{d.diff:+.2f} [{d.low:+.2f}, {d.high:+.2f}]")
+            cells.append(cell(d))
         vs_best = paired("t", by[best], relit[yaw])
         print(
             f"| {yaw} | {vs_best.mean_a:.2f} ({best}) | {np.mean(list(by['mean_sh'].values())):.2f}"

@@ -48,7 +48,8 @@ from results.issue12.blend_classical import (
     completions,
     hidden_psnr,
 )
-from results.issue12.blend_mean_sh import avg, cell
+from results.issue12.blend_mean_sh import avg
+from results.issue12.regression_ceiling import cell
 from uvmaps.conventions import linear_to_srgb, srgb_to_linear
 
 TAUS = (0.3, 1.0, 3.0, 10.0, 30.0, 100.0, 300.0, 1000.0)

@@ -28,7 +28,7 @@ import numpy as np
 
 from evaluation.compare import paired
 from evaluation.metrics import psnr_region
-from results.issue12.regression_ceiling import SHORT, TARGETS, cached_run
+from results.issue12.regression_ceiling import SHORT, TARGETS, cached_run, cell
 from uvmaps.conventions import MAP_CHANNELS
 
 VAL_RUN = Path("results/resample/val/jumps4/reflectance_psnr")
@@ -82,7 +82,7 @@ def main() -> None:
         for yaw in yaws:
             at = {v: {k[0]: s for k, s in d.items() if k[1] == yaw} for v, d in per.items()}
             vs_draw, vs_mean = paired(name, at[1.0], at[lam]), paired(name, at[0.0], at[lam])
-            cells = [f"{d.diff:+.2f} [{d.low:+.2f}, {d.high:+.2f}]" for d in (vs_draw, vs_mean)]
+            cells = [cell(d) for d in (vs_draw, vs_mean)]
             print(
                 f"| {SHORT[name]} | {lam:g} | {val_cells} | {yaw} | {vs_mean.mean_a:.2f} | "
                 f"{vs_draw.mean_a:.2f} | {vs_draw.mean_b:.2f} | {cells[0]} | {cells[1]} |"
