@@ -55,6 +55,13 @@ from relightify.image_metrics import masked_mean, psnr, ssim_map
 from relightify.model import Autoencoders
 from relightify.networks import PatchDiscriminator
 from relightify.presets import get_preset
+from relightify.training.latent_cache import (
+    encoding_context,
+    latents_file,
+    read_latents,
+    save_latents,
+    weights_sha256,
+)
 from relightify.training.loop import (
     TrainCommon,
     batch_indices,
@@ -153,15 +160,23 @@ def autoencoder_losses(
 
 @torch.no_grad()
 def validate_autoencoders(
-    autoencoders: Autoencoders, split: PackedSplit, batch: int, device
+    autoencoders: Autoencoders,
+    split: PackedSplit,
+    batch: int,
+    device,
+    latents: list[torch.Tensor] | None = None,
 ) -> dict[str, float]:
     """Per map, means over the split's samples of the face-region PSNR (dB) and SSIM of the
-    posterior-mean reconstruction, in [0, 1], and of the L1 error in [-1, 1]."""
+    posterior-mean reconstruction, in [0, 1], and of the L1 error in [-1, 1]. Appends each
+    batch's unscaled posterior means (B, 12, h, w, on the CPU) to ``latents`` if given."""
     sums: dict[str, float] = {}
     for start in range(0, len(split), batch):
         maps, face = split.batch(range(start, min(start + batch, len(split))))
         maps, face = maps.to(device), face.to(device)
-        recon = autoencoders.decode(autoencoders.encode(maps, scaled=False))
+        z = autoencoders.encode(maps, scaled=False)
+        if latents is not None:
+            latents.append(z.cpu())
+        recon = autoencoders.decode(z)
         for name, (a, b) in MAP_CHANNELS.items():
             x, y = to_unit(maps[:, a:b]), to_unit(recon[:, a:b])
             figures = {
@@ -176,14 +191,22 @@ def validate_autoencoders(
 
 @torch.no_grad()
 def latent_statistics(
-    autoencoders: Autoencoders, split: PackedSplit, batch: int, device
+    autoencoders: Autoencoders,
+    split: PackedSplit,
+    batch: int,
+    device,
+    latents: list[torch.Tensor] | None = None,
 ) -> dict[str, dict[str, float]]:
     """Per map: mean and std of the unscaled posterior means over the whole split (all
-    latent channels and positions pooled), and the scale factor 1 / std."""
+    latent channels and positions pooled), and the scale factor 1 / std. Appends each batch's
+    posterior means (B, 12, h, w, float32 on the CPU) to ``latents`` if given."""
     zs: dict[str, list[torch.Tensor]] = {name: [] for name in MAP_NAMES}
     for start in range(0, len(split), batch):
         maps, _ = split.batch(range(start, min(start + batch, len(split))))
-        z = autoencoders.encode(maps.to(device), scaled=False).double().cpu()
+        z = autoencoders.encode(maps.to(device), scaled=False).cpu()
+        if latents is not None:
+            latents.append(z)
+        z = z.double()
         for name, (a, b) in autoencoders.latent_channels.items():
             zs[name].append(z[:, a:b])
     stats = {}
@@ -240,7 +263,7 @@ class AutoencoderStage:
         self.model_file = LAST_FILE if cfg.keep_best_autoencoders else FINAL_FILE
         # the loop calls keep_best after each checkpoint (see _keep_best_per_map)
         self.keep_best = self._keep_best_per_map if cfg.keep_best_autoencoders else None
-        self._last: tuple[Autoencoders, dict, dict] | None = None
+        self._last: tuple[Autoencoders, dict, dict, dict, dict] | None = None
         self.loss_columns = ["loss"] + [f"l1_{n}" for n in MAP_NAMES] + [f"kl_{n}" for n in
                                                                          MAP_NAMES]  # fmt: skip
 
@@ -325,22 +348,65 @@ class AutoencoderStage:
             self.state.emas[name].copy_to(nets[name].parameters())
         return Autoencoders(nets, self.aes.arch, self.aes.res).requires_grad_(False)
 
+    def _context(self) -> dict:
+        """What the latents' bits depend on beyond the weights (``latent_cache``)."""
+        return encoding_context(self.rt.device, self.cfg.stats_batch, self.dataset_meta,
+                                {"train": len(self.train), "val": len(self.val)})  # fmt: skip
+
     def checkpoint(self, step: int, meta: dict) -> dict[str, float]:
         aes = self.ema_autoencoders()
         dev, b = self.rt.device, self.cfg.stats_batch
-        val = validate_autoencoders(aes, self.val, b, dev)
-        stats = latent_statistics(aes, self.train, b, dev)
+        zs: dict[str, list[torch.Tensor]] = {"train": [], "val": []}
+        val = validate_autoencoders(aes, self.val, b, dev, latents=zs["val"])
+        stats = latent_statistics(aes, self.train, b, dev, latents=zs["train"])
+        latents = {k: torch.cat(v) for k, v in zs.items()}
+        hashes = {n: weights_sha256(aes.nets[n]) for n in MAP_NAMES}
         aes.scale_factors = {n: stats[n]["scale_factor"] for n in MAP_NAMES}
         figures = {**val, **{f"latent_std_{n}": stats[n]["std"] for n in MAP_NAMES},
                    **{f"latent_mean_{n}": stats[n]["mean"] for n in MAP_NAMES}}  # fmt: skip
+        if self.keep_best is None:  # the latents first: a kill between leaves them unused
+            save_latents(latents_file(self.cfg.out / FINAL_FILE), latents, hashes,
+                         self._context())  # fmt: skip
         aes.save(
             self.cfg.out / self.model_file,
             {**meta, **self.dataset_meta, "latent_stats": stats,
              "val": val, "weights": "ema"},
         )  # fmt: skip
         if self.keep_best is not None:
-            self._last = (aes, stats, val)
+            self._last = (aes, stats, val, latents, hashes)
         return figures
+
+    def _write_final_latents(
+        self, latents: dict, hashes: dict, prev: Autoencoders | None, kept: list[str]
+    ) -> None:
+        """Before the final file is rewritten: its latents (``latent_cache``), each map's from
+        this checkpoint or, for the kept maps, from the latents file of the final file before
+        (removed when that one does not hold them: the diffusion stage then encodes)."""
+        path = latents_file(self.cfg.out / FINAL_FILE)
+        if kept:
+            old = self._kept_latents(prev, kept)
+            if old is None:
+                path.unlink(missing_ok=True)
+                return
+            channels = self.aes.latent_channels
+            for n in kept:
+                a, b = channels[n]
+                for k in latents:
+                    latents[k][:, a:b] = old["tensors"][k][:, a:b]
+                hashes[n] = old["weights"][n]
+        save_latents(path, latents, hashes, self._context())
+
+    def _kept_latents(self, prev: Autoencoders, kept: list[str]) -> dict | None:
+        """The latents and weight hashes of the final file's latents file when it holds those
+        of the kept maps' weights in ``prev`` (the final file before this checkpoint), else
+        None."""
+        read = read_latents(latents_file(self.cfg.out / FINAL_FILE), self._context())
+        if read is None:
+            return None
+        tensors, weights = read
+        if any(weights.get(n) != weights_sha256(prev.nets[n]) for n in kept):
+            return None
+        return {"tensors": tensors, "weights": weights}
 
     def _keep_best_per_map(self, step: int, meta: dict, val: dict, best: dict) -> None:
         """After ``checkpoint``: each map whose val PSNR beats its best so far (the records in
@@ -350,7 +416,7 @@ class AutoencoderStage:
         short gives the same file (the same maps improve, the others are read back)."""
         if self._last is None:
             raise RuntimeError("_keep_best_per_map before checkpoint")
-        aes, stats, ae_val = self._last
+        aes, stats, ae_val, latents, hashes = self._last
         self._last = None
         records = best.setdefault("autoencoders", {})
         improved = {
@@ -377,6 +443,7 @@ class AutoencoderStage:
             figures.update({k: source[k] for k in source if k.endswith(f"_{n}")})
         chosen = {n: {"step": records[n].get("step"), "psnr": records[n].get("value")}
                   for n in MAP_NAMES}  # fmt: skip
+        self._write_final_latents(latents, hashes, prev, kept)
         out = Autoencoders(nets, aes.arch, aes.res,
                            {n: latent_stats[n]["scale_factor"] for n in MAP_NAMES})  # fmt: skip
         out.save(

@@ -2,7 +2,10 @@
 
 The training split is encoded once with the autoencoders' EMA weights (posterior means, each
 map's latents times its scale factor, 1 / std over the training split, from the autoencoders'
-checkpoint). Each step then follows DDPM's Algorithm 1 (Ho et al. 2020) with LDM's schedule:
+checkpoint); the training and val latents are read instead from the autoencoder stage's latents
+file when it holds exactly these weights' latents (``relightify.training.latent_cache``; the
+model's metadata says which, ``latents_from``). Each step then follows DDPM's Algorithm 1
+(Ho et al. 2020) with LDM's schedule:
 t ~ U{0, ..., T - 1}, eps ~ N(0, I), z_t = sqrt(alpha_bar_t) z_0 + sqrt(1 - alpha_bar_t) eps
 (``NoiseSchedule.q_sample``), loss = mean (eps - eps_theta(z_t, t))^2, with eps_theta formed
 from the UNet's output as ``unet_output`` says (``relightify.model.eps_from_output``; the
@@ -32,9 +35,17 @@ from relightify.model import Autoencoders, LatentModel, eps_from_output
 from relightify.networks import build_unet, unet_kwargs
 from relightify.presets import get_preset
 from relightify.schedule import NoiseSchedule, linear_schedule
+from relightify.training.latent_cache import (
+    encoding_context,
+    latents_file,
+    load_latents,
+    scaled_latents,
+    weights_sha256,
+)
 from relightify.training.loop import TrainCommon, batch_indices, mirror_flags, step_generator
 from relightify.training.runtime import Runtime
 from relightify.training.state import TrainState
+from uvmaps.conventions import MAP_NAMES
 
 __all__ = [
     "DiffusionStage",
@@ -149,13 +160,25 @@ class DiffusionStage:
         self.schedule = linear_schedule(**self.schedule_spec)
         b = cfg.stats_batch
         train_split = PackedSplit(cfg.data, "train", preset.res)
-        self.z_train = encode_split(self.autoencoders, train_split, b, rt.device)
+        val_split = PackedSplit(cfg.data, "val", preset.res)
+        cached = None
+        if init is None:
+            counts = {"train": len(train_split), "val": len(val_split)}
+            context = encoding_context(rt.device, b, self.dataset_meta, counts)
+            weights = {n: weights_sha256(self.autoencoders.nets[n]) for n in MAP_NAMES}
+            cached = load_latents(latents_file(ae_path), weights, context)
+        # "autoencoder stage": its latents file held these weights' latents (latent_cache)
+        self.latents_from = "encoded" if cached is None else "autoencoder stage"
+        if cached is not None:
+            self.z_train = scaled_latents(self.autoencoders, cached["train"]).to(rt.device)
+            self.z_val = scaled_latents(self.autoencoders, cached["val"]).to(rt.device)
+        else:
+            self.z_train = encode_split(self.autoencoders, train_split, b, rt.device)
+            self.z_val = encode_split(self.autoencoders, val_split, b, rt.device)
         self.z_train_mirror = None
         if cfg.mirror_augment > 0:
             self.z_train_mirror = encode_split(self.autoencoders, train_split, b, rt.device,
                                                mirror=True)  # fmt: skip
-        self.z_val = encode_split(self.autoencoders, PackedSplit(cfg.data, "val", preset.res), b,
-                                  rt.device)  # fmt: skip
         shape = self.autoencoders.latent_shape
         self.unet_arch = unet_kwargs(preset.unet, shape[0], shape[1])
         self.unet = build_unet(self.unet_arch, seed=cfg.seed)
@@ -263,6 +286,7 @@ class DiffusionStage:
              "autoencoders_val": self.ae_meta.get("val", {}),
              "autoencoders_latent_stats": self.ae_meta.get("latent_stats", {}),
              "autoencoders_config": self.ae_meta.get("config", {}),
-             "autoencoders_sha256": self.ae_sha256, **self.init_meta},
+             "autoencoders_sha256": self.ae_sha256, "latents_from": self.latents_from,
+             **self.init_meta},
         )  # fmt: skip
         return val
