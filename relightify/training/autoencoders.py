@@ -364,7 +364,7 @@ class AutoencoderStage:
         aes.scale_factors = {n: stats[n]["scale_factor"] for n in MAP_NAMES}
         figures = {**val, **{f"latent_std_{n}": stats[n]["std"] for n in MAP_NAMES},
                    **{f"latent_mean_{n}": stats[n]["mean"] for n in MAP_NAMES}}  # fmt: skip
-        if self.keep_best is None:  # the latents first: a kill between leaves them unused
+        if self.keep_best is None and dev.type == "cpu":  # first: a kill leaves them unused
             save_latents(latents_file(self.cfg.out / FINAL_FILE), latents, hashes,
                          self._context())  # fmt: skip
         aes.save(
@@ -383,6 +383,8 @@ class AutoencoderStage:
         this checkpoint or, for the kept maps, from the latents file of the final file before
         (removed when that one does not hold them: the diffusion stage then encodes)."""
         path = latents_file(self.cfg.out / FINAL_FILE)
+        if self.rt.device.type != "cpu":  # latent_cache: the CPU only
+            return
         if kept:
             old = self._kept_latents(prev, kept)
             if old is None:

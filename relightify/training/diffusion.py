@@ -162,7 +162,7 @@ class DiffusionStage:
         train_split = PackedSplit(cfg.data, "train", preset.res)
         val_split = PackedSplit(cfg.data, "val", preset.res)
         cached = None
-        if init is None:
+        if init is None and rt.device.type == "cpu":
             counts = {"train": len(train_split), "val": len(val_split)}
             context = encoding_context(rt.device, b, self.dataset_meta, counts)
             weights = {n: weights_sha256(self.autoencoders.nets[n]) for n in MAP_NAMES}

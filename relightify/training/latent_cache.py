@@ -11,7 +11,9 @@ of the weights that made them equals that of the weights it loaded, and the data
 type, the CPU thread count and the torch version are the ones it runs with. Anything else (no
 file, another dataset, a kill between writing the latents and the autoencoders) makes it encode
 as before, so the file can cost an encode but never change a latent or a weight. The mirrored
-training split, which the autoencoder stage never encodes, is always encoded.
+training split, which the autoencoder stage never encodes, is always encoded. Both stages keep
+and take the latents on the CPU only, where encoding is the cost (on CUDA it takes seconds, and
+cuDNN's kernels need not repeat their bits).
 """
 
 from __future__ import annotations
@@ -45,8 +47,8 @@ SPLITS = ("train", "val")
 
 
 def latents_file(autoencoders_file: str | Path) -> Path:
-    """The latents file beside an autoencoders file (``X.safetensors``:
-    ``X_latents.safetensors``)."""
+    """The latents file beside the autoencoders file ``X.safetensors``:
+    ``X_latents.safetensors``."""
     path = Path(autoencoders_file)
     return path.with_name(f"{path.name.removesuffix('.safetensors')}_latents.safetensors")
 
@@ -57,7 +59,7 @@ def weights_sha256(module: nn.Module) -> str:
     for key, value in module.state_dict().items():
         t = value.detach().to("cpu").contiguous()
         h.update(f"{key}|{t.dtype}|{tuple(t.shape)}|".encode())
-        h.update(t.view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
     return h.hexdigest()
 
 
