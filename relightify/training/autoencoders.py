@@ -263,7 +263,7 @@ class AutoencoderStage:
         self.model_file = LAST_FILE if cfg.keep_best_autoencoders else FINAL_FILE
         # the loop calls keep_best after each checkpoint (see _keep_best_per_map)
         self.keep_best = self._keep_best_per_map if cfg.keep_best_autoencoders else None
-        self._last: tuple[Autoencoders, dict, dict, dict, dict] | None = None
+        self._last: tuple[Autoencoders, dict, dict, dict | None, dict | None] | None = None
         self.loss_columns = ["loss"] + [f"l1_{n}" for n in MAP_NAMES] + [f"kl_{n}" for n in
                                                                          MAP_NAMES]  # fmt: skip
 
@@ -356,15 +356,17 @@ class AutoencoderStage:
     def checkpoint(self, step: int, meta: dict) -> dict[str, float]:
         aes = self.ema_autoencoders()
         dev, b = self.rt.device, self.cfg.stats_batch
+        keep = dev.type == "cpu"  # latent_cache: kept on the CPU only
         zs: dict[str, list[torch.Tensor]] = {"train": [], "val": []}
-        val = validate_autoencoders(aes, self.val, b, dev, latents=zs["val"])
-        stats = latent_statistics(aes, self.train, b, dev, latents=zs["train"])
-        latents = {k: torch.cat(v) for k, v in zs.items()}
-        hashes = {n: weights_sha256(aes.nets[n]) for n in MAP_NAMES}
+        val = validate_autoencoders(aes, self.val, b, dev, latents=zs["val"] if keep else None)
+        stats = latent_statistics(aes, self.train, b, dev,
+                                  latents=zs["train"] if keep else None)  # fmt: skip
+        latents = {k: torch.cat(v) for k, v in zs.items()} if keep else None
+        hashes = {n: weights_sha256(aes.nets[n]) for n in MAP_NAMES} if keep else None
         aes.scale_factors = {n: stats[n]["scale_factor"] for n in MAP_NAMES}
         figures = {**val, **{f"latent_std_{n}": stats[n]["std"] for n in MAP_NAMES},
                    **{f"latent_mean_{n}": stats[n]["mean"] for n in MAP_NAMES}}  # fmt: skip
-        if self.keep_best is None and dev.type == "cpu":  # first: a kill leaves them unused
+        if self.keep_best is None and latents is not None:  # first: a kill leaves them unused
             save_latents(latents_file(self.cfg.out / FINAL_FILE), latents, hashes,
                          self._context())  # fmt: skip
         aes.save(
@@ -377,13 +379,13 @@ class AutoencoderStage:
         return figures
 
     def _write_final_latents(
-        self, latents: dict, hashes: dict, prev: Autoencoders | None, kept: list[str]
+        self, latents: dict | None, hashes: dict | None, prev: Autoencoders | None, kept: list[str]
     ) -> None:
         """Before the final file is rewritten: its latents (``latent_cache``), each map's from
         this checkpoint or, for the kept maps, from the latents file of the final file before
         (removed when that one does not hold them: the diffusion stage then encodes)."""
         path = latents_file(self.cfg.out / FINAL_FILE)
-        if self.rt.device.type != "cpu":  # latent_cache: the CPU only
+        if latents is None or hashes is None:  # not kept off the CPU
             return
         if kept:
             old = self._kept_latents(prev, kept)
