@@ -16,6 +16,7 @@ from relightify.model import Autoencoders, LatentModel
 from relightify.train import train
 from relightify.training.diffusion import encode_split
 from relightify.training.latent_cache import (
+    autoencoder_hashes,
     encoding_context,
     latents_file,
     load_latents,
@@ -24,7 +25,6 @@ from relightify.training.latent_cache import (
     weights_sha256,
 )
 from tests.train_helpers import ae_cfg, diff_cfg, write_packed_dataset
-from uvmaps.conventions import MAP_NAMES
 
 BATCH = 3  # not a divisor of the split sizes: the last batch is short
 
@@ -41,14 +41,10 @@ def _context(data: Path, batch: int = BATCH) -> dict:
     return encoding_context(torch.device("cpu"), batch, meta, counts)
 
 
-def _hashes(aes: Autoencoders) -> dict[str, str]:
-    return {n: weights_sha256(aes.nets[n]) for n in MAP_NAMES}
-
-
 def _assert_fresh_encoding(run: Path, data: Path) -> None:
     """The run's latents file holds exactly the final file's encoding of train and val."""
     aes, _ = Autoencoders.from_checkpoint(run)
-    cached = load_latents(latents_file(run / "autoencoders.safetensors"), _hashes(aes),
+    cached = load_latents(latents_file(run / "autoencoders.safetensors"), autoencoder_hashes(aes),
                           _context(data))  # fmt: skip
     assert cached is not None
     for split in ("train", "val"):
@@ -94,13 +90,13 @@ def test_diffusion_trains_the_same_weights_with_and_without_the_latents(dataset,
 
 def test_load_refuses_latents_made_otherwise(dataset, tmp_path):
     aes = Autoencoders.build("tiny", seed=0).eval()
-    context, hashes = _context(dataset), _hashes(aes)
+    context, hashes = _context(dataset), autoencoder_hashes(aes)
     z = {s: torch.randn(context["counts"][s], *aes.latent_shape) for s in ("train", "val")}
     path = tmp_path / "x_latents.safetensors"
     save_latents(path, z, hashes, context)
     got = load_latents(path, hashes, context)
     assert got is not None and all(torch.equal(got[s], z[s]) for s in z)
-    other_weights = _hashes(Autoencoders.build("tiny", seed=1))
+    other_weights = autoencoder_hashes(Autoencoders.build("tiny", seed=1))
     assert other_weights["texture"] != hashes["texture"]
     assert load_latents(path, other_weights, context) is None
     assert load_latents(path, hashes, {**context, "threads": context["threads"] + 1}) is None

@@ -56,6 +56,7 @@ from relightify.model import Autoencoders
 from relightify.networks import PatchDiscriminator
 from relightify.presets import get_preset
 from relightify.training.latent_cache import (
+    autoencoder_hashes,
     encoding_context,
     latents_file,
     read_latents,
@@ -362,7 +363,7 @@ class AutoencoderStage:
         stats = latent_statistics(aes, self.train, b, dev,
                                   latents=zs["train"] if keep else None)  # fmt: skip
         latents = {k: torch.cat(v) for k, v in zs.items()} if keep else None
-        hashes = {n: weights_sha256(aes.nets[n]) for n in MAP_NAMES} if keep else None
+        hashes = autoencoder_hashes(aes) if keep else None
         aes.scale_factors = {n: stats[n]["scale_factor"] for n in MAP_NAMES}
         figures = {**val, **{f"latent_std_{n}": stats[n]["std"] for n in MAP_NAMES},
                    **{f"latent_mean_{n}": stats[n]["mean"] for n in MAP_NAMES}}  # fmt: skip
@@ -393,24 +394,22 @@ class AutoencoderStage:
                 path.unlink(missing_ok=True)
                 return
             channels = self.aes.latent_channels
+            tensors, weights = old
             for n in kept:
                 a, b = channels[n]
                 for k in latents:
-                    latents[k][:, a:b] = old["tensors"][k][:, a:b]
-                hashes[n] = old["weights"][n]
+                    latents[k][:, a:b] = tensors[k][:, a:b]
+                hashes[n] = weights[n]
         save_latents(path, latents, hashes, self._context())
 
-    def _kept_latents(self, prev: Autoencoders, kept: list[str]) -> dict | None:
-        """The latents and weight hashes of the final file's latents file when it holds those
-        of the kept maps' weights in ``prev`` (the final file before this checkpoint), else
-        None."""
+    def _kept_latents(self, prev: Autoencoders, kept: list[str]) -> tuple[dict, dict] | None:
+        """``read_latents``'s (latents, weight hashes) of the final file's latents file when it
+        holds those of the kept maps' weights in ``prev`` (the final file before this
+        checkpoint), else None."""
         read = read_latents(latents_file(self.cfg.out / FINAL_FILE), self._context())
-        if read is None:
+        if read is None or any(read[1][n] != weights_sha256(prev.nets[n]) for n in kept):
             return None
-        tensors, weights = read
-        if any(weights.get(n) != weights_sha256(prev.nets[n]) for n in kept):
-            return None
-        return {"tensors": tensors, "weights": weights}
+        return read
 
     def _keep_best_per_map(self, step: int, meta: dict, val: dict, best: dict) -> None:
         """After ``checkpoint``: each map whose val PSNR beats its best so far (the records in

@@ -36,16 +36,15 @@ from relightify.networks import build_unet, unet_kwargs
 from relightify.presets import get_preset
 from relightify.schedule import NoiseSchedule, linear_schedule
 from relightify.training.latent_cache import (
+    autoencoder_hashes,
     encoding_context,
     latents_file,
     load_latents,
     scaled_latents,
-    weights_sha256,
 )
 from relightify.training.loop import TrainCommon, batch_indices, mirror_flags, step_generator
 from relightify.training.runtime import Runtime
 from relightify.training.state import TrainState
-from uvmaps.conventions import MAP_NAMES
 
 __all__ = [
     "DiffusionStage",
@@ -165,7 +164,7 @@ class DiffusionStage:
         if init is None and rt.device.type == "cpu":
             counts = {"train": len(train_split), "val": len(val_split)}
             context = encoding_context(rt.device, b, self.dataset_meta, counts)
-            weights = {n: weights_sha256(self.autoencoders.nets[n]) for n in MAP_NAMES}
+            weights = autoencoder_hashes(self.autoencoders)
             cached = load_latents(latents_file(ae_path), weights, context)
         # "autoencoder stage": its latents file held these weights' latents (latent_cache)
         self.latents_from = "encoded" if cached is None else "autoencoder stage"

@@ -19,13 +19,12 @@ cuDNN's kernels need not repeat their bits).
 from __future__ import annotations
 
 import hashlib
-import json
 from pathlib import Path
 
 import torch
 from torch import nn
 
-from relightify.checkpoint import META_KEY, write_checkpoint
+from relightify.checkpoint import CheckpointError, read_checkpoint, write_checkpoint
 from relightify.data import dataset_mismatch
 from relightify.model import Autoencoders
 from uvmaps.conventions import MAP_NAMES
@@ -33,6 +32,7 @@ from uvmaps.conventions import MAP_NAMES
 __all__ = [
     "LATENTS_FORMAT",
     "SPLITS",
+    "autoencoder_hashes",
     "encoding_context",
     "latents_file",
     "load_latents",
@@ -63,6 +63,11 @@ def weights_sha256(module: nn.Module) -> str:
     return h.hexdigest()
 
 
+def autoencoder_hashes(autoencoders: Autoencoders) -> dict[str, str]:
+    """``weights_sha256`` of each map's autoencoder."""
+    return {n: weights_sha256(autoencoders.nets[n]) for n in MAP_NAMES}
+
+
 def encoding_context(
     device: torch.device, batch: int, dataset: dict[str, str], counts: dict[str, int]
 ) -> dict:
@@ -89,30 +94,18 @@ def save_latents(
     write_checkpoint(path, {k: v.float() for k, v in latents.items()}, meta)
 
 
-def _read(path: Path) -> tuple[dict[str, torch.Tensor], dict] | None:
-    from safetensors import SafetensorError, safe_open
-
-    try:
-        with safe_open(str(path), framework="pt") as f:
-            meta = json.loads((f.metadata() or {}).get(META_KEY, "{}"))
-            tensors = {k: f.get_tensor(k) for k in f.keys()}
-    except (OSError, SafetensorError, ValueError):
-        return None
-    if meta.get("format") != LATENTS_FORMAT or set(tensors) != set(SPLITS):
-        return None
-    return tensors, meta
-
-
 def read_latents(
     path: str | Path, context: dict
 ) -> tuple[dict[str, torch.Tensor], dict[str, str]] | None:
     """(unscaled latents of ``SPLITS``, sha256 of each map's weights that made them) of a file
     that ``save_latents`` wrote in ``context`` (``encoding_context``); None for no file, an
     unreadable one, or one made in another context."""
-    read = _read(Path(path))
-    if read is None:
+    try:
+        tensors, meta = read_checkpoint(path, LATENTS_FORMAT)
+    except CheckpointError:
         return None
-    tensors, meta = read
+    if set(tensors) != set(SPLITS):
+        return None
     made = meta.get("context", {})
     if dataset_mismatch(made.get("dataset", {}), context["dataset"]) is not None:
         return None
