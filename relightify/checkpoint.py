@@ -68,9 +68,12 @@ def _sniff_pickle(path: Path) -> str | None:
     return None
 
 
-def read_checkpoint(path: str | Path, expect_format: str) -> tuple[dict[str, torch.Tensor], dict]:
+def read_checkpoint(
+    path: str | Path, expect_format: str | tuple[str, ...]
+) -> tuple[dict[str, torch.Tensor], dict]:
     """(tensors on CPU, meta) of a file written by ``write_checkpoint`` with
-    ``meta["format"] == expect_format``. Raises ``CheckpointError`` naming the file."""
+    ``meta["format"] == expect_format`` (or one of them). Raises ``CheckpointError`` naming
+    the file."""
     from safetensors import SafetensorError
     from safetensors.torch import load_file, safe_open
 
@@ -96,8 +99,10 @@ def read_checkpoint(path: str | Path, expect_format: str) -> tuple[dict[str, tor
     except json.JSONDecodeError as err:
         raise CheckpointError(f"{path}: metadata {META_KEY!r} is not JSON ({err})") from None
     found = meta.get("format")
-    if found != expect_format:
-        raise CheckpointError(f"{path}: metadata 'format' is {found!r}, expected {expect_format!r}")
+    expected = (expect_format,) if isinstance(expect_format, str) else tuple(expect_format)
+    if found not in expected:
+        want = " or ".join(repr(f) for f in expected)
+        raise CheckpointError(f"{path}: metadata 'format' is {found!r}, expected {want}")
     return tensors, meta
 
 

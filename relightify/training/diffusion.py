@@ -9,7 +9,12 @@ model's metadata says which, ``latents_from``). Each step then follows DDPM's Al
 t ~ U{0, ..., T - 1}, eps ~ N(0, I), z_t = sqrt(alpha_bar_t) z_0 + sqrt(1 - alpha_bar_t) eps
 (``NoiseSchedule.q_sample``), loss = mean (eps - eps_theta(z_t, t))^2, with eps_theta formed
 from the UNet's output as ``unet_output`` says (``relightify.model.eps_from_output``; the
-default "eps_skip" adds the linear guess sqrt(1 - alpha_bar_t) z_t). t and eps of step s are
+default "eps_skip" adds the linear guess sqrt(1 - alpha_bar_t) z_t). With ``loss_weighting``
+"v" each sample's eps MSE is divided by alpha_bar_t, which makes it the MSE of the velocity
+v = sqrt(alpha_bar_t) eps - sqrt(1 - alpha_bar_t) z_0 implied by eps_theta (Salimans & Ho 2022,
+"Progressive Distillation", Sec. 4 and App. D: v - v_theta = (eps - eps_theta) /
+sqrt(alpha_bar_t)), so the noisiest levels, where an eps error says little about z_0, weigh
+as much as the rest. t and eps of step s are
 drawn from (seed, s) for the whole global batch, so that any split over processes sees the
 same draws. The validation loss is the same MSE on the val split's latents with draws fixed
 once (``val_draws`` per sample), so that checkpoints compare on equal terms. With
@@ -22,6 +27,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -29,9 +35,15 @@ from typing import Literal
 import torch
 import torch.nn.functional as F
 
-from relightify.checkpoint import CheckpointError, file_sha256
+from relightify.checkpoint import CheckpointError, file_sha256, read_checkpoint
 from relightify.data import PackedSplit, dataset_meta, dataset_mismatch
-from relightify.model import Autoencoders, LatentModel, eps_from_output
+from relightify.model import (
+    AUTOENCODERS_FORMAT,
+    MODEL_FORMAT,
+    Autoencoders,
+    LatentModel,
+    eps_from_output,
+)
 from relightify.networks import build_unet, unet_kwargs
 from relightify.presets import get_preset
 from relightify.schedule import NoiseSchedule, linear_schedule
@@ -51,6 +63,9 @@ __all__ = [
     "DiffusionTrainConfig",
     "diffusion_loss",
     "encode_split",
+    "latent_stats_difference",
+    "level_weights",
+    "load_autoencoders",
     "predict_eps",
 ]
 
@@ -62,8 +77,9 @@ class DiffusionTrainConfig(TrainCommon):
     """``python -m relightify.train diffusion``: train the latent UNet."""
 
     autoencoders: Path | None = None
-    """The autoencoders' run folder (or its autoencoders.safetensors); required unless
-    --init-from gives them."""
+    """The autoencoders' run folder (or its autoencoders.safetensors), or a whole model's
+    model.safetensors whose autoencoders are taken (e.g. a shipped checkpoint's, to train
+    another UNet on them); required unless --init-from gives them."""
     out: Path = Path("out/diffusion")
     """Run folder (config.json, model.safetensors, train_state.safetensors, logs)."""
     betas: tuple[float, float] = (0.9, 0.999)
@@ -71,7 +87,13 @@ class DiffusionTrainConfig(TrainCommon):
     unet_output: Literal["eps", "eps_skip"] = "eps_skip"
     """What the UNet's output F means (``relightify.model.eps_from_output``): eps itself, or
     the residual of eps_theta = sqrt(1 - alpha_bar) z_t + sqrt(alpha_bar) F. The loss is the
-    eps MSE either way."""
+    eps MSE either way, its levels weighted as --loss-weighting says."""
+    loss_weighting: Literal["eps", "v"] = "eps"
+    """How the levels are weighted in the loss (``level_weights``): "eps", DDPM's simple loss
+    (every level alike); "v", each sample's eps MSE over alpha_bar_t, the MSE of the implied
+    v = sqrt(alpha_bar) eps - sqrt(1 - alpha_bar) z_0 (Salimans & Ho 2022). Validation reports
+    the eps MSE either way, and with "v" also the val v MSE (``val_loss_v``), which then
+    chooses the best model."""
     val_draws: int = 8
     """(t, eps) draws per val sample for the validation loss."""
     stats_batch: int = 16
@@ -83,6 +105,59 @@ class DiffusionTrainConfig(TrainCommon):
     and its autoencoders and latent scale factors are used (so --autoencoders is not given).
     --data may be another dataset than the model's (e.g. more lighting); the model's file and
     dataset hashes are recorded under ``init_from`` in the metadata."""
+
+
+def load_autoencoders(path: Path) -> tuple[Autoencoders, dict, str]:
+    """(autoencoders, their metadata as the autoencoder stage wrote it, the sha256 of their
+    ``autoencoders.safetensors``) of that file, or of a ``model.safetensors``: a model records
+    its autoencoders' validation figures, latent statistics, config and file hash, and its
+    dataset is theirs (the diffusion stage refuses any other) unless it was fine-tuned with
+    --init-from, which is refused here: its UNet's dataset need not be its autoencoders'."""
+    tensors, m = read_checkpoint(path, (AUTOENCODERS_FORMAT, MODEL_FORMAT))
+    autoencoders = Autoencoders.from_tensors(tensors, m, path).eval().requires_grad_(False)
+    if m["format"] == AUTOENCODERS_FORMAT:
+        return autoencoders, m, file_sha256(path)
+    if "init_from" in m:
+        raise CheckpointError(
+            f"{path}: a fine-tuned model (--init-from), whose autoencoders were trained on "
+            "another dataset than its UNet; give --autoencoders the model it was fine-tuned from"
+        )
+    meta = {"val": m.get("autoencoders_val", {}),
+            "latent_stats": m.get("autoencoders_latent_stats", {}),
+            "config": m.get("autoencoders_config", {}),
+            **{k: m[k] for k in ("dataset_sha256", "manifest_sha256") if k in m}}  # fmt: skip
+    return autoencoders, meta, m.get("autoencoders_sha256", "")
+
+
+LATENT_STATS_TOLERANCE = 1e-6
+"""Largest difference, in units of each map's latent std, between the per-map latent mean and
+std that an autoencoders checkpoint recorded over its training split and those of the split
+at hand, for the two to count as the same training data (float rounding: about 1e-8; one
+changed sample of 2,560 moves a figure by about 1e-4, ``checkpoints/compact_default``)."""
+
+
+def _judged_by_latents(meta: dict) -> bool:
+    """Whether an autoencoders' metadata is from before the dataset's content hash
+    (``dataset_mismatch`` then compares manifest bytes, which a rebuild at another commit
+    changes) and records latent statistics, so that its dataset can be recognised by them."""
+    return not meta.get("dataset_sha256") and bool(meta.get("latent_stats"))
+
+
+def latent_stats_difference(
+    autoencoders: Autoencoders, z_scaled: torch.Tensor, recorded: dict[str, dict]
+) -> float:
+    """The worst |difference| over the maps between the recorded mean and std of the unscaled
+    latents (``autoencoders.latent_statistics``) and those of ``z_scaled`` (N, 12, h, w, this
+    split's scaled latents), each divided by the recorded std."""
+    worst = 0.0
+    for name, (a, b) in autoencoders.latent_channels.items():
+        rec = recorded.get(name)
+        if not rec or not rec.get("std"):
+            return math.inf
+        z = z_scaled[:, a:b].double().cpu() / autoencoders.scale_factors[name]
+        for value, key in ((float(z.mean()), "mean"), (float(z.std()), "std")):
+            worst = max(worst, abs(value - rec[key]) / rec["std"])
+    return worst
 
 
 @torch.no_grad()
@@ -105,14 +180,29 @@ def predict_eps(unet, schedule: NoiseSchedule, z_t, t, unet_output: str) -> torc
     return eps_from_output(out, z_t.float(), t, schedule, unet_output)
 
 
+def level_weights(schedule: NoiseSchedule, t: torch.Tensor, kind: str) -> torch.Tensor:
+    """(B,) float32 weights of the per-sample eps MSE at levels t (B,) long: ones for "eps",
+    1 / alpha_bar_t for "v" (the eps MSE so weighted is the MSE of v)."""
+    if kind == "eps":
+        return torch.ones(t.shape, dtype=torch.float32, device=t.device)
+    if kind != "v":
+        raise ValueError(f"unknown loss weighting {kind!r}; expected 'eps' or 'v'")
+    return 1.0 / schedule.alpha_bar(t, torch.empty(t.shape, device=t.device))
+
+
 def diffusion_loss(
     unet, schedule: NoiseSchedule, z0: torch.Tensor, t: torch.Tensor, eps: torch.Tensor,
-    unet_output: str,
+    unet_output: str, weighting: str = "eps",
 ) -> torch.Tensor:  # fmt: skip
     """DDPM's simple loss: z0, eps (B, 12, h, w), t (B,) long -> mean squared error of the
-    predicted noise (per-sample means averaged over the batch)."""
+    predicted noise (per-sample means averaged over the batch), each sample's weighted by
+    ``level_weights`` (``weighting`` "v": the MSE of v)."""
     z_t = schedule.q_sample(z0, t, eps)
-    return F.mse_loss(predict_eps(unet, schedule, z_t, t, unet_output), eps)
+    eps_theta = predict_eps(unet, schedule, z_t, t, unet_output)
+    if weighting == "eps":  # the shipped checkpoints' loss, bit for bit
+        return F.mse_loss(eps_theta, eps)
+    per_sample = ((eps_theta - eps) ** 2).flatten(1).mean(1)
+    return (per_sample * level_weights(schedule, t, weighting)).mean()
 
 
 def _draws(gen: torch.Generator, batch: int, shape, num_steps: int):
@@ -133,17 +223,16 @@ class DiffusionStage:
         self.cfg, self.rt, self.manifest_sha256 = cfg, rt, manifest_sha256
         self.dataset_meta = dataset_meta(manifest_sha256, dataset_sha256)
         preset = get_preset(cfg.preset)
-        init, self.init_meta = None, {}
+        init, self.init_meta, problem = None, {}, None
         if cfg.init_from is not None:
             init = self._load_init(cfg.init_from)
             ae_path = cfg.init_from
         else:
             ae_path = cfg.autoencoders
             ae_path = ae_path / "autoencoders.safetensors" if ae_path.is_dir() else ae_path
-            self.autoencoders, self.ae_meta = Autoencoders.from_checkpoint(ae_path)
-            self.ae_sha256 = file_sha256(ae_path)
+            self.autoencoders, self.ae_meta, self.ae_sha256 = load_autoencoders(ae_path)
             problem = dataset_mismatch(self.ae_meta, self.dataset_meta)
-            if problem is not None:
+            if problem is not None and not _judged_by_latents(self.ae_meta):
                 raise CheckpointError(
                     f"{ae_path}: trained on another dataset than {cfg.data} ({problem})"
                 )
@@ -161,7 +250,7 @@ class DiffusionStage:
         train_split = PackedSplit(cfg.data, "train", preset.res)
         val_split = PackedSplit(cfg.data, "val", preset.res)
         cached = None
-        if init is None and rt.device.type == "cpu":
+        if init is None and rt.device.type == "cpu" and problem is None:
             counts = {"train": len(train_split), "val": len(val_split)}
             context = encoding_context(rt.device, b, self.dataset_meta, counts)
             weights = autoencoder_hashes(self.autoencoders)
@@ -174,6 +263,19 @@ class DiffusionStage:
         else:
             self.z_train = encode_split(self.autoencoders, train_split, b, rt.device)
             self.z_val = encode_split(self.autoencoders, val_split, b, rt.device)
+        # autoencoders from before the dataset's content hash, made from this dataset if its
+        # training split encodes to their recorded latent statistics
+        self.dataset_identity: str | None = None
+        if problem is not None:
+            worst = latent_stats_difference(self.autoencoders, self.z_train,
+                                            self.ae_meta["latent_stats"])  # fmt: skip
+            if not worst <= LATENT_STATS_TOLERANCE:
+                raise CheckpointError(
+                    f"{ae_path}: trained on another dataset than {cfg.data} ({problem}; its "
+                    f"training split's latent statistics differ from the recorded ones by "
+                    f"{worst:.2e} of a std)"
+                )
+            self.dataset_identity = "latent statistics"
         self.z_train_mirror = None
         if cfg.mirror_augment > 0:
             self.z_train_mirror = encode_split(self.autoencoders, train_split, b, rt.device,
@@ -194,7 +296,8 @@ class DiffusionStage:
         self.state = TrainState({"unet": self.unet}, {"unet": opt}, {"unet": ema})
         self.base_lrs = {"unet": cfg.lr}
         self.loss_columns = ["loss"]
-        self.model_file, self.best_metric = "model.safetensors", "val_loss"
+        self.model_file = "model.safetensors"
+        self.best_metric = "val_loss" if cfg.loss_weighting == "eps" else "val_loss_v"
 
     def _load_init(self, path: Path) -> LatentModel:
         """The model to fine-tune; its autoencoders (and their metadata) become this run's."""
@@ -241,7 +344,8 @@ class DiffusionStage:
             z0 = torch.where(flip.to(rt.device).view(-1, 1, 1, 1), self.z_train_mirror[rows], z0)
         with rt.autocast():
             loss = diffusion_loss(self.wrapped, self.schedule, z0, t[part].to(rt.device),
-                                  eps[part].to(rt.device), cfg.unet_output)  # fmt: skip
+                                  eps[part].to(rt.device), cfg.unet_output,
+                                  cfg.loss_weighting)  # fmt: skip
         opt = self.state.optimizers["unet"]
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -252,7 +356,9 @@ class DiffusionStage:
 
     @torch.no_grad()
     def validation_loss(self, unet) -> dict[str, float]:
-        """Mean val MSE, overall and by quarter of the schedule (t in [0, T/4), ...)."""
+        """Mean val eps MSE, overall and by quarter of the schedule (t in [0, T/4), ...); with
+        a loss weighting other than "eps", also the mean val loss so weighted
+        (``val_loss_v``)."""
         gen = step_generator(self.cfg.seed, _VAL_STREAM, 0)
         n, b, num_steps = len(self.z_val), self.cfg.stats_batch, self.schedule.num_steps
         per_t: list[torch.Tensor] = []
@@ -267,6 +373,9 @@ class DiffusionStage:
             ts.append(t)
         err, t = torch.cat(per_t), torch.cat(ts)
         out = {"val_loss": float(err.mean())}
+        if self.cfg.loss_weighting != "eps":
+            w = level_weights(self.schedule, t, self.cfg.loss_weighting)
+            out[f"val_loss_{self.cfg.loss_weighting}"] = float((err * w).mean())
         for q in range(4):
             sel = (t >= q * num_steps // 4) & (t < (q + 1) * num_steps // 4)
             out[f"val_loss_t{q}"] = float(err[sel].mean())
@@ -286,6 +395,7 @@ class DiffusionStage:
              "autoencoders_latent_stats": self.ae_meta.get("latent_stats", {}),
              "autoencoders_config": self.ae_meta.get("config", {}),
              "autoencoders_sha256": self.ae_sha256, "latents_from": self.latents_from,
+             **({"dataset_identity": self.dataset_identity} if self.dataset_identity else {}),
              **self.init_meta},
         )  # fmt: skip
         return val

@@ -56,7 +56,11 @@ RUN_ONLY_FIELDS = ("progress", "threads", "stats_batch")
 # Settings added after the shipped checkpoint (checkpoints/compact_default) was trained, with
 # their defaults: left out of config.json and of every checkpoint's metadata while at their
 # default, so that the recorded commands rebuild the same bytes and older runs resume.
-OMIT_AT_DEFAULT: dict[str, object] = {"mirror_augment": 0.0, "keep_best_autoencoders": False}
+OMIT_AT_DEFAULT: dict[str, object] = {
+    "mirror_augment": 0.0,
+    "keep_best_autoencoders": False,
+    "loss_weighting": "eps",
+}
 MIRROR_STREAM = 4
 
 
