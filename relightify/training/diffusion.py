@@ -14,12 +14,12 @@ default "eps_skip" adds the linear guess sqrt(1 - alpha_bar_t) z_t). With ``loss
 v = sqrt(alpha_bar_t) eps - sqrt(1 - alpha_bar_t) z_0 implied by eps_theta (Salimans & Ho 2022,
 "Progressive Distillation", Sec. 4 and App. D: v - v_theta = (eps - eps_theta) /
 sqrt(alpha_bar_t)), so the noisiest levels, where an eps error says little about z_0, weigh
-as much as the rest. t and eps of step s are
-drawn from (seed, s) for the whole global batch, so that any split over processes sees the
-same draws. The validation loss is the same MSE on the val split's latents with draws fixed
-once (``val_draws`` per sample), so that checkpoints compare on equal terms. With
-``mirror_augment`` the mirrored training split (``relightify.data.mirror_maps``) is encoded
-once too, and each training sample's z_0 is its mirror's latents with that probability
+as much as the rest. t and eps of step s are drawn from (seed, s) for the whole global batch,
+so that any split over processes sees the same draws. The validation loss is the eps MSE
+(with "v", also the v MSE) on the val split's latents with draws fixed once (``val_draws`` per
+sample), so that checkpoints compare on equal terms. With ``mirror_augment`` the mirrored
+training split (``relightify.data.mirror_maps``) is encoded once too, and each training
+sample's z_0 is its mirror's latents with that probability
 (``relightify.training.loop.mirror_flags``); validation is never mirrored.
 """
 
@@ -117,7 +117,7 @@ def load_autoencoders(path: Path) -> tuple[Autoencoders, dict, str]:
     autoencoders = Autoencoders.from_tensors(tensors, m, path).eval().requires_grad_(False)
     if m["format"] == AUTOENCODERS_FORMAT:
         return autoencoders, m, file_sha256(path)
-    if "init_from" in m:
+    if m.get("init_from"):
         raise CheckpointError(
             f"{path}: a fine-tuned model (--init-from), whose autoencoders were trained on "
             "another dataset than its UNet; give --autoencoders the model it was fine-tuned from"
