@@ -122,11 +122,18 @@ def load_autoencoders(path: Path) -> tuple[Autoencoders, dict, str]:
             f"{path}: a fine-tuned model (--init-from), whose autoencoders were trained on "
             "another dataset than its UNet; give --autoencoders the model it was fine-tuned from"
         )
-    meta = {"val": m.get("autoencoders_val", {}),
-            "latent_stats": m.get("autoencoders_latent_stats", {}),
-            "config": m.get("autoencoders_config", {}),
-            **{k: m[k] for k in ("dataset_sha256", "manifest_sha256") if k in m}}  # fmt: skip
-    return autoencoders, meta, m.get("autoencoders_sha256", "")
+    meta, sha256 = _autoencoders_record(m)
+    meta.update({k: m[k] for k in ("dataset_sha256", "manifest_sha256") if k in m})
+    return autoencoders, meta, sha256
+
+
+def _autoencoders_record(model_meta: dict) -> tuple[dict, str]:
+    """What a model's metadata keeps of its autoencoders, as the autoencoder stage's metadata
+    names it (validation figures, latent statistics, config), and their file's sha256."""
+    meta = {"val": model_meta.get("autoencoders_val", {}),
+            "latent_stats": model_meta.get("autoencoders_latent_stats", {}),
+            "config": model_meta.get("autoencoders_config", {})}  # fmt: skip
+    return meta, model_meta.get("autoencoders_sha256", "")
 
 
 LATENT_STATS_TOLERANCE = 1e-6
@@ -250,7 +257,7 @@ class DiffusionStage:
         train_split = PackedSplit(cfg.data, "train", preset.res)
         val_split = PackedSplit(cfg.data, "val", preset.res)
         cached = None
-        if init is None and rt.device.type == "cpu" and problem is None:
+        if init is None and rt.device.type == "cpu":
             counts = {"train": len(train_split), "val": len(val_split)}
             context = encoding_context(rt.device, b, self.dataset_meta, counts)
             weights = autoencoder_hashes(self.autoencoders)
@@ -304,10 +311,7 @@ class DiffusionStage:
         model = LatentModel.from_checkpoint(path)
         meta = model.meta
         self.autoencoders = model.autoencoders
-        self.ae_meta = {"val": meta.get("autoencoders_val", {}),
-                        "latent_stats": meta.get("autoencoders_latent_stats", {}),
-                        "config": meta.get("autoencoders_config", {})}  # fmt: skip
-        self.ae_sha256 = meta.get("autoencoders_sha256", "")
+        self.ae_meta, self.ae_sha256 = _autoencoders_record(meta)
         self.init_meta = {"init_from": {
             "sha256": file_sha256(path),
             "dataset_sha256": meta.get("dataset_sha256"),
