@@ -1,61 +1,79 @@
-"""``python -m evaluation.report``: one page (HTML and the same as Markdown) of every saved result.
+"""``python -m evaluation.report``: the dashboard of the default evaluation runs (HTML, Markdown).
 
-Reads ``--results`` (default ``results/``) only: every folder there that holds a ``table.md``
-or a ``config.json`` (or, at the top level, PNG figures) is one section, with its tables, its
-figures, the command that made it and the commit. Nothing is recomputed. The expected results
-of the evaluation suite (:data:`EXPECTED`) that have no folder with a ``table.md`` are listed
-as missing at the top of the page.
+Reads ``--results`` (default ``results/``) only; nothing is recomputed. For each folder of
+:data:`DEFAULT_OUTPUTS` (what the default evaluation commands write for the shipped checkpoint)
+the page shows its ``table.md``, its headline figures and, from its ``config.json``, the
+command, the commit and the time of the run. A default output whose folder or ``table.md`` is
+missing is listed as missing; any other folder of ``--results`` is listed as not a default
+output (experiments belong in ``experiments/``, whose index the page links at the end).
 
-Command: ``config.json["command"]`` when the command recorded it; otherwise rebuilt as
-``python -m evaluation.<folder>`` with the settings of ``config.json`` that differ from the
-current defaults of that module's config dataclass (and said so). Commit:
-``config.json["commit"]`` when recorded; otherwise the last commit that changed the folder
-(``git log -1 -- <folder>``), said so, with a warning when the folder has uncommitted changes.
-
-Writes into ``--out`` (default ``results/report``): ``report.html``, ``report.md`` and
-``figures/<folder>/<name>.png``: copies of the figures, downscaled (Lanczos) to at most
-``--max-figure-px`` on the long side and stored as RGB when their alpha is opaque, so that
-the folder works on its own. The links to each result folder's ``README.md`` are relative, so
-they work while ``--out`` moves together with ``results/``. Every file is written atomically;
-figures of an earlier report that are no longer referenced are removed.
+Writes ``report.md`` and ``report.html`` into ``--out`` (default ``results/report``), each
+atomically. Figures are not copied: both pages link the PNGs in their result folders by
+relative paths, so open the pages where they were written (``results/report/`` beside the
+result folders). The HTML is made from the Markdown by :func:`markdown_to_html`.
 """
 
 from __future__ import annotations
 
-import dataclasses
+import csv
 import html
-import importlib
-import importlib.util
 import json
 import os
 import re
 import shlex
-import subprocess
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+from urllib.parse import quote
 
-from uvmaps.cli import jsonable
 from uvmaps.image_io import atomic_path, output_folder_problem
 
 __all__ = [
-    "EXPECTED",
+    "DEFAULT_OUTPUTS",
+    "DefaultOutput",
     "ReportConfig",
     "ReportError",
-    "ResultFolder",
-    "find_result_folders",
+    "Run",
+    "find_runs",
     "main",
     "markdown_to_html",
+    "other_folders",
+    "render_markdown",
     "run",
 ]
 
-EXPECTED = ("multipie_table", "reflectance_psnr", "relit", "identity", "prior_checks")
-"""Folders of ``results/`` the evaluation suite makes (issues 12-14); each should hold a table."""
 
-SKIPPED = ("cache",)
-"""Top-level folders of ``results/`` that hold no results (the evaluation commands' cache)."""
+@dataclass(frozen=True)
+class DefaultOutput:
+    """A folder of ``results/`` that a default evaluation command writes."""
+
+    folder: str
+    title: str
+    figures: tuple[str, ...]
+    """Glob patterns of the headline figures in a run's folder, shown in this order."""
+
+
+DEFAULT_OUTPUTS = (
+    DefaultOutput("multipie_table", "Texture completion by yaw (Table 1)", ("psnr_by_yaw.png",)),
+    DefaultOutput(
+        "multipie_table_fitted", "Completion through the fitted geometry", ("psnr_by_yaw.png",)
+    ),
+    DefaultOutput(
+        "reflectance_psnr", "Reflectance from one view (Tables 2-4)", ("psnr_by_yaw.png",)
+    ),
+    DefaultOutput("relit", "Relit renders", ("summary.png", "*.png")),
+    DefaultOutput("identity", "Identity of the reconstructions", ("identity_hist.png",)),
+    DefaultOutput("ablation", "Draws and paste of the sampler", ("psnr_by_yaw.png",)),
+    DefaultOutput("prior_checks", "Prior checks: spread and seam", ("prior_checks.png",)),
+)
+"""The dashboard's sections, in page order."""
+
+SKIPPED = ("cache", "report")
+"""Top-level folders of ``results/`` that hold no run: the evaluation commands' cache and the
+default ``--out`` of this page."""
 
 REPORT_PAGE = "report.html"
+REPORT_MARKDOWN = "report.md"
 
 
 @dataclass
@@ -63,11 +81,11 @@ class ReportConfig:
     """Options of ``python -m evaluation.report``."""
 
     results: Path = Path("results")
-    """Folder of saved results (one sub-folder per command)."""
+    """Folder of the default evaluation runs (one sub-folder per command)."""
     out: Path = Path("results/report")
-    """Output folder: report.html, report.md, figures/."""
-    max_figure_px: int = 1000
-    """Longest side of the copied figures (larger ones are downscaled)."""
+    """Output folder: report.html and report.md."""
+    experiments: Path = Path("experiments")
+    """Folder of the experiments, whose README.md (the index) the page links."""
 
 
 class ReportError(ValueError):
@@ -75,37 +93,53 @@ class ReportError(ValueError):
 
 
 @dataclass
-class ResultFolder:
-    """One section of the report: a folder of ``results/`` and what it holds."""
+class Run:
+    """One run of a default command: a folder with a ``table.md`` and/or ``config.json``."""
 
     name: str
-    """Path relative to the results folder, e.g. ``prior_checks/compact_default_on_default``."""
+    """Path relative to the results folder, e.g. ``relit`` or ``prior_checks/seamless``."""
     path: Path
-    tables: list[Path] = field(default_factory=list)
-    figures: list[Path] = field(default_factory=list)
     config: dict[str, Any] | None = None
-    notes: Path | None = None
-    """The folder's README.md, if it has one."""
-    command: str | None = None
-    command_source: str = "not recorded"
-    commit: str | None = None
-    commit_source: str = "not recorded"
+    figures: list[Path] = field(default_factory=list)
+    """Headline figures, shown on the page."""
+    other_figures: list[Path] = field(default_factory=list)
+    """The folder's other PNGs, linked."""
+
+    @property
+    def table(self) -> Path | None:
+        path = self.path / "table.md"
+        return path if path.is_file() else None
+
+    @property
+    def command(self) -> str:
+        recorded = (self.config or {}).get("command")
+        if isinstance(recorded, list):
+            return shlex.join(str(a) for a in recorded)
+        return recorded if isinstance(recorded, str) else "not recorded"
+
+    @property
+    def commit(self) -> str:
+        recorded = (self.config or {}).get("commit", (self.config or {}).get("code_version"))
+        return recorded if isinstance(recorded, str) else "not recorded"
+
+    @property
+    def time(self) -> str:
+        """The run's wall time from config.json, else the completions' time (the sum of
+        metrics.csv's ``seconds``, when above 0), said so."""
+        seconds = (self.config or {}).get("seconds")
+        if isinstance(seconds, (int, float)):
+            return _duration(seconds)
+        summed = _metrics_seconds(self.path / "metrics.csv")
+        if summed:
+            return f"{_duration(summed)} of completion (sum of metrics.csv)"
+        return "not recorded"
 
 
 # ---------------------------------------------------------------------------- reading
 
 
-def _is_result_folder(folder: Path) -> bool:
+def _is_run(folder: Path) -> bool:
     return (folder / "table.md").is_file() or (folder / "config.json").is_file()
-
-
-def _figures_of(folder: Path) -> list[Path]:
-    """PNGs in ``folder`` and its sub-folders that are not result folders themselves."""
-    found = sorted(p for p in folder.glob("*.png") if not p.name.startswith("."))
-    for sub in sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith(".")):
-        if not _is_result_folder(sub):
-            found += _figures_of(sub)
-    return found
 
 
 def _read_config(path: Path) -> dict[str, Any] | None:
@@ -120,128 +154,168 @@ def _read_config(path: Path) -> dict[str, Any] | None:
     return record
 
 
-def find_result_folders(results: Path, skip: tuple[Path, ...] = ()) -> list[ResultFolder]:
-    """Every result folder under ``results`` (sorted by name): a top-level folder with a
-    table.md, a config.json or PNGs, and any deeper folder with a table.md or config.json.
-    :data:`SKIPPED`, hidden folders, folders in ``skip`` and earlier reports are left out."""
-    skip_resolved = {p.resolve() for p in skip}
-    found: list[ResultFolder] = []
-
-    def visit(folder: Path, top: bool) -> None:
-        if folder.resolve() in skip_resolved or (folder / REPORT_PAGE).is_file():
-            return
-        has_own = _is_result_folder(folder)
-        if has_own or (top and any(folder.glob("*.png"))):
-            found.append(_read_folder(results, folder))
-        for sub in sorted(p for p in folder.iterdir() if p.is_dir()):
-            if not sub.name.startswith(".") and (not has_own or _is_result_folder(sub)):
-                visit(sub, top=False)
-
-    for top in sorted(p for p in results.iterdir() if p.is_dir()):
-        if top.name not in SKIPPED and not top.name.startswith("."):
-            visit(top, top=True)
-    return sorted(found, key=lambda f: f.name)
-
-
-def _read_folder(results: Path, folder: Path) -> ResultFolder:
-    name = folder.relative_to(results).as_posix()
-    tables = [folder / "table.md"] if (folder / "table.md").is_file() else []
-    notes = folder / "README.md"
-    r = ResultFolder(name=name, path=folder, tables=tables, figures=_figures_of(folder),
-                     config=_read_config(folder / "config.json"),
-                     notes=notes if notes.is_file() else None)  # fmt: skip
-    r.command, r.command_source = _command(name.split("/")[0], r.config)
-    r.commit, r.commit_source = _commit(folder, r.config)
-    return r
-
-
-def _command(module_name: str, config: dict[str, Any] | None) -> tuple[str | None, str]:
-    """The command that made a folder and where that answer comes from."""
-    if config is None:
-        return None, "not recorded (no config.json)"
-    recorded = config.get("command")
-    if isinstance(recorded, list):
-        return shlex.join(str(a) for a in recorded), "recorded in config.json"
-    if isinstance(recorded, str):
-        return recorded, "recorded in config.json"
-    module = f"evaluation.{module_name}"
-    try:
-        spec = importlib.util.find_spec(module)
-    except (ImportError, ValueError):
-        spec = None
-    if spec is None:
-        return None, f"not recorded in config.json (and no module {module})"
-    config_type = _config_type(importlib.import_module(module), config)
-    if config_type is None:
-        return f"python -m {module}", f"not recorded; {module} has no config dataclass to compare"
-    flags = _flags(config_type, config)
-    return (shlex.join(["python", "-m", module, *flags]),
-            f"rebuilt from config.json: the settings that differ from today's defaults of "
-            f"{module}.{config_type.__name__} (the command does not record its argv)")  # fmt: skip
-
-
-def _config_type(module: Any, config: dict[str, Any]) -> type | None:
-    """The dataclass ``*Config`` of ``module`` whose fields cover most keys of ``config``."""
-    candidates = [
-        v
-        for k, v in vars(module).items()
-        if k.endswith("Config") and isinstance(v, type) and dataclasses.is_dataclass(v)
-    ]
-    if not candidates:
+def _metrics_seconds(path: Path) -> float | None:
+    """Sum of the ``seconds`` column of a metrics.csv, or None without one."""
+    if not path.is_file():
         return None
-    return max(candidates, key=lambda t: len({f.name for f in dataclasses.fields(t)} & set(config)))
-
-
-def _flags(config_type: type, config: dict[str, Any]) -> list[str]:
-    """tyro flags (``--snake-case``) for the fields of ``config`` that differ from the defaults."""
-    flags: list[str] = []
-    for f in dataclasses.fields(config_type):
-        if f.name not in config:
-            continue
-        if f.default is not dataclasses.MISSING:
-            default = f.default
-        elif f.default_factory is not dataclasses.MISSING:
-            default = f.default_factory()
-        else:
-            default = dataclasses.MISSING
-        value = config[f.name]
-        if jsonable(default) == value:
-            continue
-        flag = "--" + f.name.replace("_", "-")
-        if isinstance(value, bool):
-            flags.append(flag if value else "--no-" + f.name.replace("_", "-"))
-        elif isinstance(value, list):
-            flags += [flag, *(str(v) for v in value)]
-        else:
-            flags += [flag, "None" if value is None else str(value)]
-    return flags
-
-
-def _commit(folder: Path, config: dict[str, Any] | None) -> tuple[str | None, str]:
-    """The commit that made a folder and where that answer comes from."""
-    if config is not None and isinstance(config.get("commit"), str):
-        return config["commit"], "recorded in config.json"
+    with path.open(newline="") as f:
+        rows = list(csv.DictReader(f))
     try:
-        last = _git(folder, "log", "-1", "--format=%h", "--", ".")
-        dirty = _git(folder, "status", "--porcelain", "--", ".")
-    except (OSError, subprocess.CalledProcessError):
-        return None, "not recorded in config.json, and git cannot tell (not a repository?)"
-    if not last:
-        return None, "not recorded in config.json, and the folder was never committed"
-    source = "not recorded in config.json: the last commit that changed the folder (git log)"
-    if dirty:
-        source += "; the folder has uncommitted changes since"
-    return last, source
+        values = [float(r["seconds"]) for r in rows]
+    except (KeyError, TypeError, ValueError):
+        return None
+    return sum(values) if values else None
 
 
-def _git(folder: Path, *args: str) -> str:
-    done = subprocess.run(["git", *args], cwd=folder, capture_output=True, text=True, check=True)
-    return done.stdout.strip()
+def _duration(seconds: float) -> str:
+    if seconds < 1:
+        return "under 1 s"
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
+def _pngs(folder: Path) -> list[Path]:
+    """PNGs in ``folder`` and its sub-folders that are not runs themselves."""
+    found = sorted(p for p in folder.glob("*.png") if not p.name.startswith("."))
+    for sub in sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith(".")):
+        if not _is_run(sub):
+            found += _pngs(sub)
+    return found
+
+
+def _read_run(results: Path, folder: Path, output: DefaultOutput) -> Run:
+    figures: list[Path] = []
+    for pattern in output.figures:
+        figures += [p for p in sorted(folder.glob(pattern)) if p not in figures]
+    others = [p for p in _pngs(folder) if p not in figures]
+    return Run(name=folder.relative_to(results).as_posix(), path=folder,
+               config=_read_config(folder / "config.json"), figures=figures,
+               other_figures=others)  # fmt: skip
+
+
+def find_runs(results: Path, output: DefaultOutput) -> list[Run]:
+    """The runs of one default output: its folder, if it holds a table.md or config.json, and
+    each sub-folder that does (e.g. one per checkpoint)."""
+    folder = results / output.folder
+    if not folder.is_dir():
+        return []
+    subs = sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith("."))
+    candidates = [folder] + [p for p in subs if _is_run(p)]
+    return [_read_run(results, p, output) for p in candidates if _is_run(p)]
+
+
+def other_folders(results: Path, skip: tuple[Path, ...] = ()) -> list[str]:
+    """Top-level folders of ``results`` that no default command writes (hidden folders,
+    :data:`SKIPPED` and folders in ``skip`` left out)."""
+    known = {o.folder for o in DEFAULT_OUTPUTS} | set(SKIPPED)
+    skip_resolved = {p.resolve() for p in skip}
+    return [p.name for p in sorted(results.iterdir())
+            if p.is_dir() and p.name not in known and not p.name.startswith(".")
+            and p.resolve() not in skip_resolved]  # fmt: skip
+
+
+# ---------------------------------------------------------------------------- the page
+
+
+def _link(path: Path, out: Path) -> str:
+    """``path`` relative to the report folder (posix, percent-encoded), for a link."""
+    return quote(Path(os.path.relpath(path.resolve(), out.resolve())).as_posix())
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|")
+
+
+def _shift_headings(text: str, top: int) -> str:
+    """Markdown ``text`` with its ATX headings moved so that the highest becomes level ``top``
+    (levels kept in 1..6)."""
+    levels = [len(m.group(1)) for m in re.finditer(r"^(#{1,6})\s", text, flags=re.MULTILINE)]
+    if not levels:
+        return text
+    offset = top - min(levels)
+    return re.sub(r"^(#{1,6})(?=\s)",
+                  lambda m: "#" * max(1, min(6, len(m.group(1)) + offset)), text,
+                  flags=re.MULTILINE)  # fmt: skip
+
+
+def _run_lines(r: Run, out: Path, level: int) -> list[str]:
+    """The Markdown of one run: how it was made, its table, its figures."""
+    parts = []
+    made = f"`{r.command}`" if r.command != "not recorded" else "command not recorded"
+    commit = f"`{r.commit}`" if r.commit != "not recorded" else "commit not recorded"
+    source = f" ([config.json]({_link(r.path / 'config.json', out)}))" if r.config else ""
+    parts += [f"Made by {made} at {commit}; time: {r.time}{source}.", ""]
+    if r.table is not None:
+        parts += [_shift_headings(r.table.read_text().strip(), level), ""]
+    else:
+        parts += [f"**Missing:** `{r.name}/table.md`.", ""]
+    for fig in r.figures:
+        parts += [f"![{fig.relative_to(r.path).as_posix()}]({_link(fig, out)})", ""]
+    if r.other_figures:
+        links = [f"[{p.relative_to(r.path).as_posix()}]({_link(p, out)})" for p in r.other_figures]
+        parts += ["More figures: " + ", ".join(links) + ".", ""]
+    return parts
+
+
+def render_markdown(results: Path, out: Path, experiments: Path, commit: str) -> str:
+    """The dashboard as Markdown, with links relative to ``out``."""
+    runs = {o.folder: find_runs(results, o) for o in DEFAULT_OUTPUTS}
+    missing = [o.folder for o in DEFAULT_OUTPUTS if not runs[o.folder]]
+    extra = other_folders(results, skip=(out,))
+    index = experiments / "README.md"
+    parts = ["# Relightify results", "",
+             f"The default evaluation commands' outputs in `{results.as_posix()}/`, made into "
+             f"this page by `python -m evaluation.report` at commit `{commit}` (nothing "
+             "recomputed). The figures are linked from their result folders: open the page "
+             "where it was written.", ""]  # fmt: skip
+
+    parts += ["## Runs", "", "| output | command | commit | time |", "|---|---|---|---|"]
+    for o in DEFAULT_OUTPUTS:
+        for r in runs[o.folder]:
+            parts.append(f"| [{r.name}]({_link(r.path, out)}) | `{_cell(r.command)}` "
+                         f"| `{_cell(r.commit)}` | {_cell(r.time)} |")  # fmt: skip
+        if not runs[o.folder]:
+            parts.append(f"| {o.folder} | **missing** | | |")
+    parts.append("")
+    if missing:
+        named = ", ".join(f"`{results.as_posix()}/{m}/`" for m in missing)
+        parts += [f"**Missing:** no table.md or config.json in {named}.", ""]
+    if extra:
+        parts += ["**Warning, not default outputs** (experiments belong in "
+                  f"[experiments/]({_link(index, out)})): "
+                  + ", ".join(f"[{name}/]({_link(results / name, out)})" for name in extra)
+                  + ".", ""]  # fmt: skip
+
+    parts += ["## Contents", ""]
+    parts += [f"- [{o.title}](#{_anchor(o.title)})" for o in DEFAULT_OUTPUTS if runs[o.folder]]
+    parts += ["- [Experiments](#experiments)", ""]
+    for o in DEFAULT_OUTPUTS:
+        if not runs[o.folder]:
+            continue
+        folder = results / o.folder
+        parts += [f"## {o.title}", "", f"Folder: [{o.folder}/]({_link(folder, out)})"
+                  + (f"; notes: [README.md]({_link(folder / 'README.md', out)})"
+                     if (folder / "README.md").is_file() else "") + ".", ""]  # fmt: skip
+        several = len(runs[o.folder]) > 1
+        for r in runs[o.folder]:
+            if several:
+                parts += [f"### {r.name}", ""]
+            parts += _run_lines(r, out, level=4 if several else 3)
+
+    found = "" if index.is_file() else f" (not found: {index.as_posix()})"
+    parts += ["## Experiments", "",
+              "Ablations and probes beyond the default commands, one folder each: "
+              f"[{index.as_posix()}]({_link(index, out)}){found}."]  # fmt: skip
+    return "\n".join(parts).rstrip() + "\n"
 
 
 # ---------------------------------------------------------------------------- Markdown -> HTML
 
 _SEPARATOR_CELL = re.compile(r"^\s*:?-{3,}:?\s*$")
+_IMAGE_LINE = re.compile(r"^!\[([^\]]*)\]\(([^)\s]+)\)$")
 
 
 def _cells(line: str) -> list[str]:
@@ -253,18 +327,21 @@ def _cells(line: str) -> list[str]:
 
 
 def _inline(text: str) -> str:
-    """Escape ``text`` and render `code` and **bold**."""
-    parts = re.split(r"(`[^`]*`)", text)
+    """Escape ``text`` and render `code`, **bold** and [links](href)."""
     out = []
-    for part in parts:
+    for part in re.split(r"(`[^`]*`)", text):
         if len(part) >= 2 and part.startswith("`") and part.endswith("`"):
             out.append(f"<code>{html.escape(part[1:-1])}</code>")
-        else:
-            out.append(re.sub(r"\*\*(.+?)\*\*", r"<strong>\1</strong>", html.escape(part)))
+            continue
+        part = re.sub(r"\*\*(.+?)\*\*", r"<strong>\1</strong>", html.escape(part))
+        out.append(re.sub(r"\[([^\]]+)\]\(([^)\s]+)\)", r'<a href="\2">\1</a>', part))
     return "".join(out)
 
 
-def _table_html(header: list[str], separator: list[str], rows: list[list[str]]) -> str:
+def _table_html(lines: list[str], start: int) -> tuple[str, int]:
+    """The pipe table whose header row is ``lines[start]``, as HTML, and the index of the first
+    line after it."""
+    header, separator = _cells(lines[start]), _cells(lines[start + 1])
     aligns = []
     for cell in separator:
         cell = cell.strip()
@@ -279,124 +356,80 @@ def _table_html(header: list[str], separator: list[str], rows: list[list[str]]) 
             tds.append(f"<{tag}{style}>{_inline(cell)}</{tag}>")
         return "<tr>" + "".join(tds) + "</tr>"
 
-    body = "\n".join(row(r, "td") for r in rows)
-    return f"<table>\n<thead>{row(header, 'th')}</thead>\n<tbody>\n{body}\n</tbody>\n</table>"
+    end = start + 2
+    while end < len(lines) and lines[end].lstrip().startswith("|"):
+        end += 1
+    body = "\n".join(row(_cells(line), "td") for line in lines[start + 2 : end])
+    return (f"<table>\n<thead>{row(header, 'th')}</thead>\n<tbody>\n{body}\n</tbody>\n</table>",
+            end)  # fmt: skip
 
 
-def markdown_to_html(text: str, heading_offset: int = 0) -> str:
-    """HTML of the Markdown subset the ``table.md`` files use: ATX headings (shifted down by
-    ``heading_offset`` levels, at most h6), pipe tables (a header row, a ``|---|`` separator
-    row, optional ``:`` alignment), paragraphs and inline `code` / **bold**. Other syntax
-    is kept as escaped paragraph text."""
+def _anchor(title: str) -> str:
+    """GitHub's heading anchor: lower case, punctuation dropped, spaces as hyphens."""
+    return re.sub(r"[^\w\- ]", "", title.lower()).replace(" ", "-")
+
+
+def _heading_html(level: int, title: str, ids: dict[str, int]) -> str:
+    """An ``<hN>`` with GitHub's anchor as its id (``-1``, ``-2``, ... on repeats, counted in
+    ``ids``)."""
+    anchor = _anchor(title)
+    seen = ids.get(anchor, 0)
+    ids[anchor] = seen + 1
+    anchor = f"{anchor}-{seen}" if seen else anchor
+    return f'<h{level} id="{html.escape(anchor)}">{_inline(title)}</h{level}>'
+
+
+def markdown_to_html(text: str) -> str:
+    """HTML of the Markdown subset the ``table.md`` files and the report use: ATX headings
+    (with GitHub's anchors as ids), pipe tables (a header row, a ``|---|`` separator row,
+    optional ``:`` alignment), ``- `` lists, lines that are one ``![alt](src)`` image,
+    paragraphs, and inline `code`, **bold** and [links](href). Other syntax is kept as
+    escaped paragraph text."""
     lines = text.splitlines()
     blocks: list[str] = []
     paragraph: list[str] = []
+    items: list[str] = []
+    ids: dict[str, int] = {}
 
     def flush() -> None:
         if paragraph:
             blocks.append("<p>" + _inline(" ".join(s.strip() for s in paragraph)) + "</p>")
             paragraph.clear()
+        if items:
+            blocks.append("<ul>\n" + "\n".join(f"<li>{_inline(i)}</li>" for i in items)
+                          + "\n</ul>")  # fmt: skip
+            items.clear()
 
     i = 0
     while i < len(lines):
         line = lines[i]
         heading = re.match(r"^(#{1,6})\s+(.*?)\s*#*\s*$", line)
+        image = _IMAGE_LINE.match(line.strip())
         is_table = (line.lstrip().startswith("|") and i + 1 < len(lines)
                     and all(_SEPARATOR_CELL.match(c) for c in _cells(lines[i + 1])))  # fmt: skip
-        if not line.strip():
+        if not line.strip() or heading or image or is_table:
             flush()
-        elif heading:
-            flush()
-            level = min(6, len(heading.group(1)) + heading_offset)
-            blocks.append(f"<h{level}>{_inline(heading.group(2))}</h{level}>")
+        if heading:
+            blocks.append(_heading_html(len(heading.group(1)), heading.group(2), ids))
+        elif image:
+            alt, src = html.escape(image.group(1)), html.escape(image.group(2))
+            blocks.append(f'<figure><a href="{src}"><img src="{src}" alt="{alt}"></a>'
+                          f"<figcaption>{alt}</figcaption></figure>")  # fmt: skip
         elif is_table:
-            flush()
-            header, separator = _cells(line), _cells(lines[i + 1])
-            i += 2
-            rows = []
-            while i < len(lines) and lines[i].lstrip().startswith("|"):
-                rows.append(_cells(lines[i]))
-                i += 1
-            blocks.append(_table_html(header, separator, rows))
+            table, i = _table_html(lines, i)
+            blocks.append(table)
             continue
-        else:
+        elif line.startswith("- "):
+            if paragraph:
+                flush()
+            items.append(line[2:].strip())
+        elif line.strip():
+            if items:
+                flush()
             paragraph.append(line)
         i += 1
     flush()
     return "\n".join(blocks)
-
-
-def _shift_headings(text: str, offset: int) -> str:
-    """Markdown ``text`` with its ATX headings ``offset`` levels lower (at most ######)."""
-    return re.sub(r"^(#{1,6})(?=\s)", lambda m: "#" * min(6, len(m.group(1)) + offset), text,
-                  flags=re.MULTILINE)  # fmt: skip
-
-
-# ---------------------------------------------------------------------------- figures
-
-
-def _copy_figure(source: Path, target: Path, max_px: int) -> None:
-    """``source`` PNG as ``target``: downscaled to ``max_px`` on the long side, RGB if opaque."""
-    from PIL import Image
-
-    with Image.open(source) as image:
-        image.load()
-    if image.mode == "RGBA" and image.getchannel("A").getextrema() == (255, 255):
-        image = image.convert("RGB")
-    if max(image.size) > max_px:
-        image.thumbnail((max_px, max_px), Image.Resampling.LANCZOS)
-    with atomic_path(target) as tmp:
-        image.save(tmp, format="PNG", compress_level=9)
-
-
-def _figure_target(folder: ResultFolder, figure: Path) -> str:
-    """Where a figure is copied, relative to the report folder (posix)."""
-    return f"figures/{folder.name}/{figure.relative_to(folder.path).as_posix()}"
-
-
-# ---------------------------------------------------------------------------- pages
-
-
-def _missing(results: Path, folders: list[ResultFolder]) -> list[str]:
-    """One line per expected result that the results folder does not hold."""
-    lines = []
-    for name in EXPECTED:
-        if not (results / name).is_dir():
-            lines.append(f"{name}: no {results.as_posix()}/{name} folder")
-        elif not any(f.tables for f in folders if f.name.split("/")[0] == name):
-            lines.append(f"{name}: {results.as_posix()}/{name} holds no table.md")
-    return lines
-
-
-def _config_text(folder: ResultFolder) -> str:
-    return json.dumps(folder.config, indent=1)
-
-
-def _markdown(folders: list[ResultFolder], missing: list[str], intro: str, out: Path) -> str:
-    parts = ["# Relightify results", "", intro, ""]
-    parts += ["## Missing", ""]
-    parts += [f"- {m}" for m in missing] if missing else ["Every expected result is here."]
-    parts += ["", "## Contents", ""]
-    parts += [f"- [{f.name}](#{_anchor(f.name)})" for f in folders]
-    for f in folders:
-        parts += ["", f'<a id="{_anchor(f.name)}"></a>', "", f"## {f.name}", ""]
-        parts += [f"- Command: `{f.command}` ({f.command_source})" if f.command
-                  else f"- Command: {f.command_source}"]  # fmt: skip
-        parts += [f"- Commit: `{f.commit}` ({f.commit_source})" if f.commit
-                  else f"- Commit: {f.commit_source}"]  # fmt: skip
-        if f.notes is not None:
-            parts.append(f"- Notes: [README.md]({_relative(f.notes, out)})")
-        for table in f.tables:
-            parts += ["", _shift_headings(table.read_text().strip(), 2)]
-        if f.figures:
-            parts += ["", "### Figures", ""]
-            for fig in f.figures:
-                rel = fig.relative_to(f.path).as_posix()
-                parts += [f"![{rel}]({_figure_target(f, fig)})", "", f"*{rel}*", ""]
-        if f.config is not None:
-            parts += ["", "<details><summary>config.json</summary>", "", "```json",
-                      _config_text(f), "```", "", "</details>"]  # fmt: skip
-    return "\n".join(parts).rstrip() + "\n"
 
 
 _STYLE = """
@@ -407,105 +440,36 @@ thead th { background: #f2f2f2; }
 td { font-variant-numeric: tabular-nums; }
 figure { margin: 1em 0; }
 figure img { max-width: 100%; height: auto; border: 1px solid #eee; }
-code, pre { background: #f6f6f6; }
-pre { padding: 0.5em; overflow-x: auto; }
-.missing { color: #a00; }
+code { background: #f6f6f6; }
 """
 
 
-def _html(folders: list[ResultFolder], missing: list[str], intro: str, out: Path) -> str:
-    e = html.escape
-    parts = ["<!DOCTYPE html>", '<html lang="en">', "<head>", '<meta charset="utf-8">',
-             "<title>Relightify results</title>", f"<style>{_STYLE}</style>", "</head>",
-             "<body>", "<h1>Relightify results</h1>", f"<p>{_inline(intro)}</p>",
-             "<h2>Missing</h2>"]  # fmt: skip
-    if missing:
-        parts += ['<ul class="missing">', *(f"<li>{e(m)}</li>" for m in missing), "</ul>"]
-    else:
-        parts.append("<p>Every expected result is here.</p>")
-    parts += ["<h2>Contents</h2>", "<ul>"]
-    parts += [f'<li><a href="#{_anchor(f.name)}">{e(f.name)}</a></li>' for f in folders]
-    parts.append("</ul>")
-    for f in folders:
-        parts += [f'<section id="{_anchor(f.name)}">', f"<h2>{e(f.name)}</h2>", "<ul>"]
-        command = (
-            f"<code>{e(f.command)}</code> ({e(f.command_source)})"
-            if f.command
-            else e(f.command_source)
-        )
-        commit = (
-            f"<code>{e(f.commit)}</code> ({e(f.commit_source)})" if f.commit else e(f.commit_source)
-        )
-        parts += [f"<li>Command: {command}</li>", f"<li>Commit: {commit}</li>"]
-        if f.notes is not None:
-            parts.append(f'<li>Notes: <a href="{e(_relative(f.notes, out))}">README.md</a></li>')
-        parts.append("</ul>")
-        for table in f.tables:
-            parts.append(markdown_to_html(table.read_text(), heading_offset=2))
-        if f.figures:
-            parts.append("<h3>Figures</h3>")
-            for fig in f.figures:
-                rel = fig.relative_to(f.path).as_posix()
-                parts += ["<figure>", f'<img src="{e(_figure_target(f, fig))}" alt="{e(rel)}">',
-                          f"<figcaption>{e(rel)}</figcaption>", "</figure>"]  # fmt: skip
-        if f.config is not None:
-            parts += ["<details><summary>config.json</summary>",
-                      f"<pre>{e(_config_text(f))}</pre>", "</details>"]  # fmt: skip
-        parts.append("</section>")
-    parts += ["</body>", "</html>"]
-    return "\n".join(parts) + "\n"
-
-
-def _anchor(name: str) -> str:
-    return re.sub(r"[^a-z0-9]+", "-", name.lower()).strip("-")
-
-
-def _relative(path: Path, out: Path) -> str:
-    return Path(os.path.relpath(path.resolve(), out.resolve())).as_posix()
+def _html_page(markdown: str) -> str:
+    return ("<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
+            f"<title>Relightify results</title>\n<style>{_STYLE}</style>\n</head>\n<body>\n"
+            f"{markdown_to_html(markdown)}\n</body>\n</html>\n")  # fmt: skip
 
 
 # ---------------------------------------------------------------------------- command
 
 
 def run(cfg: ReportConfig) -> Path:
-    """Write ``report.html``, ``report.md`` and ``figures/`` into ``cfg.out``; return it."""
+    """Write ``report.md`` and ``report.html`` into ``cfg.out``; return it."""
+    from uvmaps.cli import invocation
+
     problem = output_folder_problem(cfg.out)
     if problem:
         raise ReportError(problem)
     if not cfg.results.is_dir():
         raise ReportError(f"--results {cfg.results}: not a folder")
-    if _is_result_folder(cfg.out):
+    if _is_run(cfg.out):
         raise ReportError(f"--out {cfg.out}: holds a command's table.md or config.json; "
                           "choose a folder of its own")  # fmt: skip
-    if cfg.max_figure_px < 16:
-        raise ReportError(f"--max-figure-px {cfg.max_figure_px}: expected at least 16")
-    folders = find_result_folders(cfg.results, skip=(cfg.out,))
-    missing = _missing(cfg.results, folders)
-
-    written = set()
-    for f in folders:
-        for fig in f.figures:
-            target = cfg.out / _figure_target(f, fig)
-            _copy_figure(fig, target, cfg.max_figure_px)
-            written.add(target.resolve())
-    figures_dir = cfg.out / "figures"
-    if figures_dir.is_dir():
-        for old in figures_dir.rglob("*.png"):
-            if old.resolve() not in written:
-                old.unlink()
-
-    try:
-        head = _git(cfg.results, "log", "-1", "--format=%h")
-    except (OSError, subprocess.CalledProcessError):
-        head = "unknown"
-    intro = (f"Made by `python -m evaluation.report` at commit `{head}` from the saved files of "
-             f"`{cfg.results.as_posix()}/` only (nothing recomputed). Figures are copies in "
-             f"`figures/`, downscaled to at most {cfg.max_figure_px} px; the README links are "
-             "relative to `results/`, so move this folder together with it.")  # fmt: skip
-    with atomic_path(cfg.out / "report.md") as tmp:
-        tmp.write_text(_markdown(folders, missing, intro, cfg.out))
-    with atomic_path(cfg.out / REPORT_PAGE) as tmp:
-        tmp.write_text(_html(folders, missing, intro, cfg.out))
+    markdown = render_markdown(cfg.results, cfg.out, cfg.experiments, invocation()["commit"])
+    page = _html_page(markdown)  # both made before either is written
+    for name, text in ((REPORT_MARKDOWN, markdown), (REPORT_PAGE, page)):
+        with atomic_path(cfg.out / name) as tmp:
+            tmp.write_text(text)
     return cfg.out
 
 
@@ -513,7 +477,8 @@ def main(argv: list[str] | None = None) -> int:
     from uvmaps.cli import cli_main
 
     def report(_cfg: ReportConfig, out: Path) -> str:
-        return f"wrote {out / REPORT_PAGE} and {out / 'report.md'}"
+        lines = (out / REPORT_MARKDOWN).read_text().count("\n")
+        return f"wrote {out / REPORT_PAGE} and {out / REPORT_MARKDOWN} ({lines} lines)"
 
     return cli_main("evaluation.report", ReportConfig, run, report, (ReportError, OSError), argv,
                     __doc__.splitlines()[0])  # fmt: skip

@@ -29,6 +29,21 @@ if [ ${#missing[@]} -gt 0 ]; then
     fi
 fi
 
+# Headless Chromium: tests/test_report.py opens the report page in it (and fails without it,
+# unless RELIGHTIFY_ALLOW_NO_BROWSER=1).
+if ! command -v chromium >/dev/null 2>&1 && ! command -v chromium-browser >/dev/null 2>&1; then
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+        echo "setup: installing chromium (the report's browser test)"
+        apt-get update -qq
+        if ! DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium >/dev/null; then
+            echo "setup: could not install chromium; tests/test_report.py will fail" >&2
+        fi
+    else
+        echo "setup: no chromium; the report's browser test (tests/test_report.py) needs it:" >&2
+        echo "    sudo apt-get update && sudo apt-get install -y --no-install-recommends chromium" >&2
+    fi
+fi
+
 if [ ! -x "$VENV/bin/python" ]; then
     echo "setup: creating virtual environment $VENV"
     "$PYTHON" -m venv "$VENV"
