@@ -41,7 +41,7 @@ def main() -> None:
     from datagen.default_faces import FaceGenerator, skin_maps
     from datagen.face_model import FaceModel
     from envmaps import DEFAULT_FOLDER, normalise_exposure, read_envmap
-    from relightify.reconstruct.pipeline import face_submesh
+    from relightify.reconstruct.texels import face_submesh
     from uvmaps.conventions import camera_encode
 
     model = FaceModel.default()

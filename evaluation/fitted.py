@@ -5,7 +5,7 @@ each step that module's own public function: dlib's 68 landmarks on the photo
 (``datagen.face_detect``, on a copy at most ``max_fit_side`` pixels across,
 ``relightify.reconstruct.photo.fitting_image``; the largest face), the morphable-model fit
 (``relightify.reconstruct.fit.fit_landmarks``: pose, identity, expression, pinhole camera), the
-fitted face mesh (``pipeline.face_submesh``) and its buffers in the photo
+fitted face mesh (``texels.face_submesh``) and its buffers in the photo
 (``views.geometry_buffers``), and the unwrap (``unwrap.unwrap``, same ``min_cos`` and depth
 tolerance as the protocol). The texels are then brought to the model's resolution as the
 protocol does (``evaluation.protocol.model_resolution``: a texel known when all of its
@@ -67,7 +67,8 @@ def fitted_view(
     from datagen.uv_raster import rasterize_uv
     from relightify.reconstruct.fit import FitError, fit_landmarks
     from relightify.reconstruct.photo import fitting_image
-    from relightify.reconstruct.pipeline import face_submesh, scaled_face, select_faces
+    from relightify.reconstruct.pipeline import scaled_face, select_faces
+    from relightify.reconstruct.texels import face_submesh
     from relightify.reconstruct.unwrap import unwrap
     from relightify.reconstruct.views import geometry_buffers
 

@@ -3,7 +3,7 @@ the truth (the paper's relit comparison figures), with the relit-image error as 
 
 Synthetic protocol (default): for the first ``--samples`` test subjects of ``--data`` (as the
 table commands choose them), the reflectance maps of each row are rendered with Mitsuba
-(``relightify.reconstruct.outputs.relit_render``: each held-out map normalised to mean radiance
+(``relightify.reconstruct.views.relit_render``: each held-out map normalised to mean radiance
 1, camera-encoded) through the subject's true geometry, from the protocol's yaw-0 camera and from
 a second camera at ``--view-yaw`` degrees, with the same seed for every row. Rows: the ground
 truth (the sample's own maps at the model's resolution), each of ``--algorithms`` (the cached
@@ -156,7 +156,7 @@ class RenderCache:
         self.seconds = 0.0
 
     def render(self, mesh, maps: dict, camera, envmap: str, spp: int) -> np.ndarray:
-        from relightify.reconstruct.outputs import relit_render
+        from relightify.reconstruct.views import relit_render
 
         key = _digest(mesh.vertices, mesh.faces, *[maps[n].astype(np.float32) for n in REFLECTANCE],
                       np.asarray(camera.K), np.asarray(camera.R), np.asarray(camera.t),
@@ -411,7 +411,7 @@ def _resized(image: np.ndarray, width: int, height: int) -> np.ndarray:
 def _reconstructions(cfg: RelitConfig, out: Path) -> int:
     from datagen.mesh import load_mesh
     from evaluation.identity import find_reconstructions, photo_of, read_rgb
-    from relightify.reconstruct.outputs import draw_points
+    from relightify.reconstruct.renders import draw_points
     from uvmaps.figures import image_grid
     from uvmaps.image_io import read_png
 

@@ -27,7 +27,7 @@ def synthetic_face(model, size: int, yaw_deg: float = 20.0, seed: int = 3):
     ``yaw_deg`` degrees of yaw (28-degree field of view): (params, mesh, camera)."""
     from datagen.camera import Camera
     from datagen.face_model import FaceParams
-    from relightify.reconstruct.pipeline import face_submesh
+    from relightify.reconstruct.texels import face_submesh
 
     params = FaceParams.sample(model, np.random.default_rng(seed))
     mesh = face_submesh(model.params_mesh(params))

@@ -17,13 +17,8 @@ from datagen.face_model import FaceModel
 from datagen.uv_bake import SkinMaps
 from datagen.uv_raster import rasterize_uv
 from relightify.reconstruct.photo import PhotoError, fitting_image, read_photo
-from relightify.reconstruct.pipeline import (
-    ReconstructConfig,
-    blend_texture,
-    downsample_partial,
-    face_submesh,
-    reconstruct,
-)
+from relightify.reconstruct.pipeline import ReconstructConfig, reconstruct
+from relightify.reconstruct.texels import blend_texture, downsample_partial, face_submesh
 from relightify.reconstruct.unwrap import unwrap
 from relightify.reconstruct.views import geometry_buffers, turned_camera
 from tests.helpers import synthetic_face
@@ -275,7 +270,7 @@ def test_paint_holes_paints_enclosed_gaps_only() -> None:
 def test_preview_camera_frames_the_head_from_any_distance() -> None:
     """The preview's square camera keeps the fitted camera's orientation and distance and
     holds the whole head, which fills the frame alike at 0.5 m and at 5 m."""
-    from relightify.reconstruct.outputs import _square_camera
+    from relightify.reconstruct.views import square_camera
 
     _, mesh, _ = synthetic_face(FaceModel.default(), SIZE, yaw_deg=0.0)
     centre = mesh.vertices.mean(0)
@@ -284,7 +279,7 @@ def test_preview_camera_frames_the_head_from_any_distance() -> None:
     for distance in (0.5, 1.5, 5.0):
         eye = tuple(centre + np.array([0.05, 0.02, distance]))
         fitted = Camera.look_at(eye, tuple(centre + 0.01), fov_x_deg=30.0, width=300, height=200)
-        cam = _square_camera(fitted, centre, 128, radius)
+        cam = square_camera(fitted, centre, 128, radius)
         assert np.allclose(cam.R, fitted.R)
         assert np.isclose(
             np.linalg.norm(cam.centre - centre), np.linalg.norm(fitted.centre - centre)
@@ -316,7 +311,7 @@ def test_frontal_views_paint_the_eye_sockets_and_mouth(scene) -> None:
 
 
 def test_albedo_detail_takes_the_photos_detail_and_not_its_shading() -> None:
-    from relightify.reconstruct.outputs import albedo_detail
+    from relightify.reconstruct.albedo import albedo_detail
     from uvmaps.conventions import linear_to_srgb
 
     n = 64
@@ -346,7 +341,8 @@ def test_albedo_detail_takes_the_photos_detail_and_not_its_shading() -> None:
 
 
 def test_sh_shading_recovers_a_distant_light_on_the_normals() -> None:
-    from relightify.reconstruct.outputs import albedo_detail, sh_basis, sh_shading
+    from relightify.reconstruct.albedo import albedo_detail, sh_shading
+    from relightify.spherical_harmonics import sh_basis
     from uvmaps.conventions import linear_to_srgb
 
     n = 48

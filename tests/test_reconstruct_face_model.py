@@ -371,7 +371,8 @@ def test_reconstruct_with_a_user_model_in_another_layout(tmp_path, shipped, flam
     from datagen.uv_bake import SkinMaps
     from relightify.model import LatentModel
     from relightify.reconstruct.fit import fit_landmarks
-    from relightify.reconstruct.pipeline import ReconstructConfig, face_submesh, reconstruct
+    from relightify.reconstruct.pipeline import ReconstructConfig, reconstruct
+    from relightify.reconstruct.texels import face_submesh
     from relightify.reconstruct.unwrap import unwrap
     from relightify.reconstruct.views import geometry_buffers
     from uvmaps.conventions import camera_encode

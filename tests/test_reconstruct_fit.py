@@ -12,7 +12,7 @@ import pytest
 
 from datagen.camera import Camera
 from datagen.face_model import FaceModel, FaceParams
-from relightify.reconstruct.fit import FitConfig, FitError, fit_landmarks
+from relightify.reconstruct.fit import FitConfig, FitError, fit_landmarks, overlay_error
 from tests.helpers import require_landmarks_and_renderer
 
 SIZE = 256
@@ -35,18 +35,6 @@ def orbit_camera(target: np.ndarray, yaw: float, pitch: float, roll: float = 0.0
     cam.R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]) @ cam.R
     cam.t = -cam.R @ eye
     return cam
-
-
-def overlay_error(model, result, vertices, camera) -> float:
-    """Mean pixel distance over the face region between the fitted mesh through the fitted
-    camera and the true mesh through the true camera."""
-    region = np.unique(model.faces[model.face_mask])
-    fitted = model.vertices(result.identity, result.expression)[region].astype(float)
-    return float(
-        np.linalg.norm(
-            result.camera.project(fitted) - camera.project(vertices[region].astype(float)), axis=1
-        ).mean()
-    )
 
 
 @pytest.mark.parametrize(("yaw", "pitch", "roll"), [(0, 0, 0), (30, 10, 0), (60, -10, 0),

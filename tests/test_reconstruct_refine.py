@@ -1,68 +1,26 @@
-"""relightify.reconstruct.refine: the SH shading against closed forms, the refinement on a
-synthetic photo of a known face and pose (tests/test_reconstruct.py's scene: the true landmark
-vertices projected, so no dlib) and the rejection rule. fit.json's record of the stage is
-checked by tests/test_reconstruct.py's run of the pipeline."""
+"""relightify.reconstruct.refine: the refinement on a synthetic photo of a known face and pose
+(tests/test_reconstruct.py's scene: the true landmark vertices projected, so no dlib) and the
+rejection rule (its SH shading: tests/test_spherical_harmonics.py). fit.json's record of the
+stage is checked by tests/test_reconstruct.py's run of the pipeline."""
 
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import replace
 
 import numpy as np
 import pytest
-import torch
 
 from datagen.face_model import FaceModel
 from relightify.reconstruct.fit import FitConfig, _rodrigues, fit_landmarks
 from relightify.reconstruct.photo import read_photo
-from relightify.reconstruct.refine import (
-    RefineConfig,
-    RefineError,
-    refine_fit,
-    sh_basis,
-    sh_radiance,
-)
+from relightify.reconstruct.refine import RefineConfig, RefineError, refine_fit
 from tests import test_reconstruct
 from tests.test_reconstruct import SIZE, TrueLandmarks
 
 scene = test_reconstruct.scene  # the fixture: a known face photographed at 20 degrees of yaw
 QUICK = RefineConfig(iterations=30, visibility_every=15, light_rounds=2, work_px=128)
 EXACT = FitConfig(contour_follows_yaw=False, snap_landmarks_to_surface=False)
-
-
-def _sphere(n_theta: int = 400, n_phi: int = 800):
-    """Directions (N, 3) and solid angles (N,) of a midpoint lat-long grid of the sphere."""
-    theta = (np.arange(n_theta) + 0.5) * np.pi / n_theta
-    phi = (np.arange(n_phi) + 0.5) * 2 * np.pi / n_phi
-    t, p = np.meshgrid(theta, phi, indexing="ij")
-    dirs = np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)], -1).reshape(-1, 3)
-    area = (np.sin(t) * (np.pi / n_theta) * (2 * np.pi / n_phi)).reshape(-1)
-    return torch.from_numpy(dirs), torch.from_numpy(area)
-
-
-def test_sh_basis_is_orthonormal_and_irradiance_has_its_closed_form() -> None:
-    """The 9 real SH are orthonormal on the sphere; under a constant environment of radiance
-    L a white Lambertian surface reflects L whatever its normal (the furnace); and for a random
-    light of bands 0-2, rho E(n) / pi equals rho / pi times the cosine-weighted integral of the
-    light, integrated numerically (Ramamoorthi and Hanrahan's formula is exact there)."""
-    dirs, area = _sphere()
-    Y = sh_basis(dirs)
-    gram = (Y * area[:, None]).T @ Y
-    np.testing.assert_allclose(gram.numpy(), np.eye(9), atol=2e-4)
-
-    normals = torch.nn.functional.normalize(torch.randn(20, 3, dtype=torch.float64), dim=1)
-    constant = torch.zeros(9, 3, dtype=torch.float64)
-    constant[0] = 2.0 * math.sqrt(math.pi) * torch.tensor([0.5, 1.0, 2.0])  # L_00 of L
-    np.testing.assert_allclose(sh_radiance(normals, constant).numpy(),
-                               np.tile([0.5, 1.0, 2.0], (20, 1)), rtol=1e-5)  # fmt: skip
-
-    light = torch.from_numpy(np.random.default_rng(0).normal(0.0, 1.0, (9, 3)))
-    radiance = Y @ light  # (N, 3) the light in each direction
-    cosine = (normals @ dirs.T).clamp_min(0.0)  # (20, N)
-    irradiance = cosine @ (radiance * area[:, None])
-    np.testing.assert_allclose(sh_radiance(normals, light).numpy(),
-                               (irradiance / math.pi).numpy(), atol=2e-3)  # fmt: skip
 
 
 @pytest.fixture(scope="module")

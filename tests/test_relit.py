@@ -63,7 +63,7 @@ def test_truth_rendered_twice_with_the_same_seed_is_identical(tiny_dataset: Path
     """Independent of the cache: two renders of the true maps give the same image, so a method
     whose maps equal the truth scores infinite PSNR and every difference comes from the maps."""
     from evaluation.protocol import ProtocolConfig, protocol_camera, read_manifest, subject_mesh
-    from relightify.reconstruct.outputs import relit_render
+    from relightify.reconstruct.views import relit_render
     from uvmaps.conventions import MAPS, model_space
     from uvmaps.image_io import read_exr
 

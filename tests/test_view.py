@@ -24,7 +24,7 @@ BLUE = (30, 30, 220)
 def folder(tmp_path_factory):
     from datagen.face_model import FaceModel
     from relightify.reconstruct.export import write_obj
-    from relightify.reconstruct.pipeline import face_submesh
+    from relightify.reconstruct.texels import face_submesh
 
     out = tmp_path_factory.mktemp("reconstruction")
     mesh = face_submesh(FaceModel.default().mesh())

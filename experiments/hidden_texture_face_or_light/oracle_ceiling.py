@@ -11,7 +11,7 @@ methods: each knows something of the truth that no completion is given.
 * albedo oracle, flat light: the true diffuse albedo, times each channel's mean shading over the
 observed face (observed radiance over true albedo, linear), for every hidden texel. * albedo oracle,
 SH light: the true diffuse albedo, times a 9-coefficient spherical-harmonics shading per channel
-(``relightify.reconstruct.outputs.sh_basis`` on the true mesh's world normals) fitted by ridge least
+(``relightify.spherical_harmonics.sh_basis`` on the true mesh's world normals) fitted by ridge least
 squares to the observed shading; the ridge weight on bands 1-2 chosen on the 8 val samples of
 ``experiments/mcg_ddim_resampling/val/jumps4`` (every yaw pooled). This is the albedo oracle with
 the light extrapolated as physically as one image allows. * albedo oracle, train mean light: the

@@ -189,6 +189,57 @@ def _relative(folder: Path, path: str | Path) -> str:
     return Path(os.path.relpath(Path(path).resolve(), folder.resolve())).as_posix()
 
 
+def _mtl_lines(files: dict[str, str]) -> list[str]:
+    """The lines of ``mesh.mtl`` (materials in the module notes) for the maps' relative paths."""
+    lines = [
+        "# Relightify reconstruction: reflectance maps (see relightify.reconstruct.export).",
+        "# map_Kd  : diffuse albedo, sRGB-encoded colour",
+        "# map_Ks  : specular albedo, one channel of linear reflectance",
+        "# map_Bump: tangent-space normal map, OpenGL convention (+Y green up), (n + 1) / 2",
+        "newmtl relightify_albedo",
+        "Ka 0 0 0",
+        "Kd 1 1 1",
+        "Ks 1 1 1",
+        f"Ns {_phong_exponent(SKIN_ROUGHNESS):.1f}",
+        "illum 2",
+        f"map_Kd {files['diffuse_albedo']}",
+        f"map_Ks {files['specular_albedo']}",
+        f"map_Bump -bm 1.0 {files['normals']}",
+    ]
+    if "texture" in files:
+        lines += [
+            "",
+            "# The completed texture: the lit appearance in the photo (observed texels where",
+            "# seen, the completion elsewhere), sRGB. Use it with 'usemtl relightify_texture'.",
+            "newmtl relightify_texture",
+            "Ka 0 0 0",
+            "Kd 1 1 1",
+            "Ks 0 0 0",
+            "illum 1",
+            f"map_Kd {files['texture']}",
+        ]
+    return lines
+
+
+def _obj_lines(mesh: MeshData) -> list[str]:
+    """The lines of ``mesh.obj``: positions, ``vt``, ``vn`` and the faces (one-based)."""
+    v = np.asarray(mesh.vertices, np.float64)
+    n = np.asarray(mesh.normals, np.float64)
+    idx = np.asarray(mesh.faces, np.int64) + 1
+    return [
+        "# Relightify reconstruction: metres, +Y up, the face looks towards +Z.",
+        f"mtllib {MTL_FILE}",
+        f"o {mesh.name}",
+        *(f"v {x:.7g} {y:.7g} {z:.7g}" for x, y, z in v),
+        *(f"vt {a:.7g} {b:.7g}" for a, b in np.asarray(mesh.uv, np.float64)),
+        *(f"vn {x:.6g} {y:.6g} {z:.6g}" for x, y, z in n),
+        "# usemtl relightify_texture  <- for the lit appearance instead of the albedo",
+        "usemtl relightify_albedo",
+        "s 1",
+        *(f"f {a}/{a}/{a} {b}/{b}/{b} {c}/{c}/{c}" for a, b, c in idx),
+    ]
+
+
 def write_obj(
     folder: str | Path,
     mesh: MeshData,
@@ -212,51 +263,8 @@ def write_obj(
     for name, rel in files.items():
         if " " in rel:
             raise ExportError(f"map_files[{name!r}] = {rel!r}: MTL paths cannot hold spaces")
-    mtl = [
-        "# Relightify reconstruction: reflectance maps (see relightify.reconstruct.export).",
-        "# map_Kd  : diffuse albedo, sRGB-encoded colour",
-        "# map_Ks  : specular albedo, one channel of linear reflectance",
-        "# map_Bump: tangent-space normal map, OpenGL convention (+Y green up), (n + 1) / 2",
-        "newmtl relightify_albedo",
-        "Ka 0 0 0",
-        "Kd 1 1 1",
-        "Ks 1 1 1",
-        f"Ns {_phong_exponent(SKIN_ROUGHNESS):.1f}",
-        "illum 2",
-        f"map_Kd {files['diffuse_albedo']}",
-        f"map_Ks {files['specular_albedo']}",
-        f"map_Bump -bm 1.0 {files['normals']}",
-    ]
-    if "texture" in files:
-        mtl += [
-            "",
-            "# The completed texture: the lit appearance in the photo (observed texels where",
-            "# seen, the completion elsewhere), sRGB. Use it with 'usemtl relightify_texture'.",
-            "newmtl relightify_texture",
-            "Ka 0 0 0",
-            "Kd 1 1 1",
-            "Ks 0 0 0",
-            "illum 1",
-            f"map_Kd {files['texture']}",
-        ]
-    _write_text(folder / MTL_FILE, "\n".join(mtl) + "\n")
-
-    v = np.asarray(mesh.vertices, np.float64)
-    n = np.asarray(mesh.normals, np.float64)
-    idx = np.asarray(mesh.faces, np.int64) + 1
-    lines = [
-        "# Relightify reconstruction: metres, +Y up, the face looks towards +Z.",
-        f"mtllib {MTL_FILE}",
-        f"o {mesh.name}",
-        *(f"v {x:.7g} {y:.7g} {z:.7g}" for x, y, z in v),
-        *(f"vt {a:.7g} {b:.7g}" for a, b in np.asarray(mesh.uv, np.float64)),
-        *(f"vn {x:.6g} {y:.6g} {z:.6g}" for x, y, z in n),
-        "# usemtl relightify_texture  <- for the lit appearance instead of the albedo",
-        "usemtl relightify_albedo",
-        "s 1",
-        *(f"f {a}/{a}/{a} {b}/{b}/{b} {c}/{c}/{c}" for a, b, c in idx),
-    ]
-    _write_text(folder / OBJ_FILE, "\n".join(lines) + "\n")
+    _write_text(folder / MTL_FILE, "\n".join(_mtl_lines(files)) + "\n")
+    _write_text(folder / OBJ_FILE, "\n".join(_obj_lines(mesh)) + "\n")
     return folder / OBJ_FILE, folder / MTL_FILE
 
 
@@ -321,6 +329,20 @@ def write_glb(path: str | Path, mesh: MeshData, maps: dict[str, np.ndarray]) -> 
         m["normals"],
         linear_to_srgb(np.repeat(m["specular_albedo"], 3, axis=-1)),
     ]
+    blob, views, accessors, image_entries = _glb_buffer(mesh, images)
+    document = _glb_document(mesh, len(images), image_entries, accessors, views, len(blob))
+    json_chunk = _pad(json.dumps(document, separators=(",", ":")).encode("utf-8"), b" ")
+    total = 12 + 8 + len(json_chunk) + 8 + len(blob)
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        f.write(struct.pack("<III", _GLB_MAGIC, 2, total))
+        f.write(struct.pack("<II", len(json_chunk), _GLB_JSON) + json_chunk)
+        f.write(struct.pack("<II", len(blob), _GLB_BIN) + blob)
+    return path
+
+
+def _glb_buffer(mesh: MeshData, images: list[np.ndarray]):
+    """The binary chunk of ``face.glb``: the vertex attributes, the indices and the images as
+    PNG files, each 4-byte aligned -> (bytes, buffer views, accessors, image entries)."""
     positions = np.ascontiguousarray(mesh.vertices, np.float32)
     arrays = [
         (positions, _ARRAY_BUFFER, "VEC3"),
@@ -349,7 +371,13 @@ def write_glb(path: str | Path, mesh: MeshData, maps: dict[str, np.ndarray]) -> 
         views.append({"buffer": 0, "byteOffset": len(blob), "byteLength": len(data)})
         blob = _pad(blob + data)
         image_entries.append({"bufferView": len(views) - 1, "mimeType": "image/png"})
-    material = {
+    return blob, views, accessors, image_entries
+
+
+def _glb_material() -> dict:
+    """The skin material of ``face.glb`` (:func:`write_glb`): textures 0, 1 and 2 are the
+    diffuse albedo, the normals and the specular albedo."""
+    return {
         "name": "relightify_skin",
         "pbrMetallicRoughness": {
             "baseColorTexture": {"index": 0},
@@ -365,7 +393,13 @@ def write_glb(path: str | Path, mesh: MeshData, maps: dict[str, np.ndarray]) -> 
             }
         },
     }
-    document = {
+
+
+def _glb_document(mesh: MeshData, n_images: int, image_entries: list, accessors: list,
+                  views: list, byte_length: int) -> dict:  # fmt: skip
+    """The JSON chunk of ``face.glb``: one node of one mesh, its material, textures and
+    sampler, and the accessors and buffer views of :func:`_glb_buffer`."""
+    return {
         "asset": {"version": "2.0", "generator": "relightify.reconstruct.export"},
         "extensionsUsed": ["KHR_materials_specular"],
         "scene": 0,
@@ -374,22 +408,15 @@ def write_glb(path: str | Path, mesh: MeshData, maps: dict[str, np.ndarray]) -> 
         "meshes": [{"name": mesh.name, "primitives": [{
             "attributes": {"POSITION": 0, "NORMAL": 1, "TEXCOORD_0": 2},
             "indices": 3, "material": 0, "mode": 4}]}],
-        "materials": [material],
-        "textures": [{"source": i, "sampler": 0} for i in range(len(images))],
+        "materials": [_glb_material()],
+        "textures": [{"source": i, "sampler": 0} for i in range(n_images)],
         "samplers": [{"magFilter": _LINEAR, "minFilter": _LINEAR_MIPMAP_LINEAR,
                       "wrapS": _CLAMP, "wrapT": _CLAMP}],
         "images": image_entries,
         "accessors": accessors,
         "bufferViews": views,
-        "buffers": [{"byteLength": len(blob)}],
+        "buffers": [{"byteLength": byte_length}],
     }  # fmt: skip
-    json_chunk = _pad(json.dumps(document, separators=(",", ":")).encode("utf-8"), b" ")
-    total = 12 + 8 + len(json_chunk) + 8 + len(blob)
-    with atomic_path(path) as tmp, open(tmp, "wb") as f:
-        f.write(struct.pack("<III", _GLB_MAGIC, 2, total))
-        f.write(struct.pack("<II", len(json_chunk), _GLB_JSON) + json_chunk)
-        f.write(struct.pack("<II", len(blob), _GLB_BIN) + blob)
-    return path
 
 
 # ----------------------------------------------------------------------------- Mitsuba scene
@@ -455,7 +482,41 @@ def write_scene_xml(
     m = _require(maps, REFLECTANCE)
     if mesh.uv is None:
         raise ExportError(f"mesh {mesh.name}: has no UVs, so the maps cannot be mapped")
-    linear = linear_maps(m)
+    _write_scene_maps(folder, mesh, m, envmap_path)
+    camera = camera or _default_camera(mesh, 512, 512)
+    mesh_rel = _relative(folder, folder / mesh_file)
+    xml = f"""<?xml version="1.0" encoding="utf-8"?>
+<!-- Relightify reconstruction (relightify.reconstruct.export.write_scene_xml).
+     Environment: {Path(envmap_path).name}, normalised to mean radiance 1.
+     Render: mi.render(mi.load_file("{SCENE_FILE}")); paths are relative to this file. -->
+<scene version="3.0.0">
+    <integrator type="path">
+        <integer name="max_depth" value="{int(max_depth)}"/>
+        <boolean name="hide_emitters" value="false"/>
+    </integrator>
+{_sensor_xml(camera, spp)}
+    <emitter type="envmap">
+        <string name="filename" value="scene_envmap.exr"/>
+        <float name="scale" value="1"/>
+    </emitter>
+{_shape_xml(mesh_rel, roughness)}
+</scene>
+"""
+    _write_text(folder / SCENE_FILE, xml)
+    return folder / SCENE_FILE
+
+
+def _write_scene_maps(folder: Path, mesh: MeshData, maps: dict[str, np.ndarray], envmap_path):
+    """The maps and the environment map that ``scene.xml`` loads, beside it."""
+    for name, image in _scene_textures(mesh, linear_maps(maps)).items():
+        write_exr(folder / name, image.astype(np.float32))
+    envmap = to_mitsuba_rows(normalise_exposure(read_envmap(envmap_path)))
+    write_envmap(folder / "scene_envmap.exr", envmap, half=False)
+
+
+def _scene_textures(mesh: MeshData, linear: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The maps of ``scene.xml`` in the form its BSDF takes (:func:`write_scene_xml`), from the
+    linear maps (:func:`linear_maps`): {file name: image}."""
     rasters: dict[tuple[int, int], UVRaster] = {}
 
     def raster_of(name: str) -> UVRaster:
@@ -465,7 +526,7 @@ def write_scene_xml(
         return rasters[shape]
 
     nr = raster_of("normals")
-    textures = {
+    return {
         "scene_diffuse_x2.exr": dilate_to_uncovered(
             2.0 * linear["diffuse_albedo"], raster_of("diffuse_albedo").covered
         ),
@@ -477,28 +538,17 @@ def write_scene_xml(
             (to_mitsuba_tangent_space(linear["normals"], nr) + 1.0) * 0.5, nr.covered
         ),
     }
-    for name, image in textures.items():
-        write_exr(folder / name, image.astype(np.float32))
-    envmap = to_mitsuba_rows(normalise_exposure(read_envmap(envmap_path)))
-    write_envmap(folder / "scene_envmap.exr", envmap, half=False)
 
-    camera = camera or _default_camera(mesh, 512, 512)
+
+def _sensor_xml(camera: Camera, spp: int) -> str:
+    """The ``<sensor>`` element of ``scene.xml``: the camera's pose, field of view, principal
+    point and image size, and ``spp`` samples per pixel."""
     K, R = np.asarray(camera.K, np.float64), np.asarray(camera.R, np.float64)
     centre = camera.centre
     # As datagen.camera.Camera.sensor: offsets as fractions of the image size.
     offset_x = (camera.width / 2 - K[0, 2]) / camera.width
     offset_y = (camera.height / 2 - K[1, 2]) / camera.height
-    mesh_rel = _relative(folder, folder / mesh_file)
-    xml = f"""<?xml version="1.0" encoding="utf-8"?>
-<!-- Relightify reconstruction (relightify.reconstruct.export.write_scene_xml).
-     Environment: {Path(envmap_path).name}, normalised to mean radiance 1.
-     Render: mi.render(mi.load_file("{SCENE_FILE}")); paths are relative to this file. -->
-<scene version="3.0.0">
-    <integrator type="path">
-        <integer name="max_depth" value="{int(max_depth)}"/>
-        <boolean name="hide_emitters" value="false"/>
-    </integrator>
-    <sensor type="perspective">
+    return f"""    <sensor type="perspective">
         <string name="fov_axis" value="x"/>
         <float name="fov" value="{camera.fov_x_deg:.9g}"/>
         <float name="principal_point_offset_x" value="{offset_x:.9g}"/>
@@ -517,12 +567,13 @@ def write_scene_xml(
         <sampler type="independent">
             <integer name="sample_count" value="{int(spp)}"/>
         </sampler>
-    </sensor>
-    <emitter type="envmap">
-        <string name="filename" value="scene_envmap.exr"/>
-        <float name="scale" value="1"/>
-    </emitter>
-    <shape type="obj">
+    </sensor>"""
+
+
+def _shape_xml(mesh_rel: str, roughness: float) -> str:
+    """The ``<shape>`` element of ``scene.xml``: the mesh file and the skin BSDF on the
+    scene's maps."""
+    return f"""    <shape type="obj">
         <string name="filename" value={quoteattr(mesh_rel)}/>
         <bsdf type="normalmap">
             {_bitmap_xml("normalmap", "scene_normals_mitsuba.exr")}
@@ -539,11 +590,7 @@ def write_scene_xml(
                 </bsdf>
             </bsdf>
         </bsdf>
-    </shape>
-</scene>
-"""
-    _write_text(folder / SCENE_FILE, xml)
-    return folder / SCENE_FILE
+    </shape>"""
 
 
 def write_all(

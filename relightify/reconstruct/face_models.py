@@ -27,6 +27,7 @@ from datagen.face_model import FaceModel, FaceModelError
 from datagen.face_model_io import LandmarkMapError
 from datagen.mesh import MeshData
 from relightify.reconstruct.layout_map import LayoutMap, ModelAlignment, align_models, layout_map
+from relightify.reconstruct.texels import extend_outside, face_submesh
 
 __all__ = [
     "FACE_MODEL_KINDS",
@@ -161,9 +162,7 @@ class LayoutTransfer:
     def maps_to_user(self, maps: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Shipped-layout maps {name: (res, res, C) model space [0, 1]} in the user layout;
         the normals turned into the user's tangent frames; a texel with no partner takes the
-        nearest one that has (``pipeline.extend_outside``)."""
-        from relightify.reconstruct.pipeline import extend_outside
-
+        nearest one that has (:func:`~relightify.reconstruct.texels.extend_outside`)."""
         out = {}
         for name, image in maps.items():
             if name == "normals":
@@ -188,8 +187,6 @@ class LayoutTransfer:
 
 
 def _shipped_face_mesh(shipped: FaceModel) -> MeshData:
-    from relightify.reconstruct.pipeline import face_submesh
-
     return face_submesh(shipped.mesh(name=f"{shipped.name} (mean)"))
 
 

@@ -57,7 +57,7 @@ import numpy as np
 from datagen.camera import Camera
 from datagen.face_model import FaceModel
 
-__all__ = ["FitConfig", "FitError", "FitResult", "fit_landmarks", "head_angles"]
+__all__ = ["FitConfig", "FitError", "FitResult", "fit_landmarks", "head_angles", "overlay_error"]
 
 N_LANDMARKS = 68
 JAW = np.arange(17)
@@ -221,6 +221,19 @@ def head_angles(R: np.ndarray) -> tuple[float, float, float]:
     yaw = np.arctan2(M[2, 0], M[2, 2])
     roll = np.arctan2(-M[0, 1], M[1, 1])
     return float(np.degrees(yaw)), float(np.degrees(pitch)), float(np.degrees(roll))
+
+
+def overlay_error(model: FaceModel, fit: FitResult, vertices: np.ndarray, camera: Camera) -> float:
+    """Mean pixel distance over the face region between the fitted mesh through the fitted
+    camera and a known face's ``vertices`` (the model's full vertex set) through its true
+    ``camera``: how far a fit of a synthetic photo lies from the truth in the image."""
+    region = np.unique(model.faces[model.face_mask])
+    fitted = model.vertices(fit.identity, fit.expression)[region].astype(float)
+    return float(
+        np.linalg.norm(
+            fit.camera.project(fitted) - camera.project(vertices[region].astype(float)), axis=1
+        ).mean()
+    )
 
 
 # ----------------------------------------------------------------------------- contours
@@ -441,7 +454,49 @@ def fit_landmarks(
     f = cfg.focal(width, height)
     K = np.array([[f, 0.0, width / 2.0], [0.0, f, height / 2.0], [0.0, 0.0, 1.0]])
     iod = float(np.linalg.norm(landmarks[EYE_CORNERS[0]] - landmarks[EYE_CORNERS[1]]))
-    scale = cfg.landmark_sigma * max(iod, 1.0)
+    if cfg.snap_landmarks_to_surface:
+        idx = _surface_landmarks(model)
+    else:
+        idx = np.asarray(model.landmark_vertices, np.int64).copy()
+    stages: list[dict] = []
+    full = _fit_stages(model, landmarks, K, cfg.landmark_sigma * max(iod, 1.0), idx, cfg, stages)
+
+    n_id = model.n_identity
+    R, t = _rodrigues(full[:3]), full[3:6].copy()
+    fitted = _landmarks_of(model, full, idx, K)
+    errors = np.linalg.norm(fitted - landmarks, axis=1)
+    warnings = _fit_warnings(R, t, landmarks, errors, iod, cfg)
+    yaw, pitch, roll = head_angles(R)
+    stages.append(
+        {
+            "stage": "total",
+            "landmark_error_px": float(errors.mean()),
+            "seconds": time.perf_counter() - t_start,
+        }
+    )
+    return FitResult(
+        identity=full[6 : 6 + n_id].copy(),
+        expression=full[6 + n_id :].copy(),
+        camera=Camera(K, R, t, int(width), int(height)),
+        yaw=yaw,
+        pitch=pitch,
+        roll=roll,
+        detected_landmarks=landmarks.copy(),
+        fitted_landmarks=fitted,
+        landmark_error_px=float(errors.mean()),
+        landmark_error_iod=float(errors.mean() / max(iod, 1e-9)),
+        landmark_vertices=idx.copy(),
+        stages=stages,
+        warnings=warnings,
+        config=cfg,
+    )
+
+
+def _fit_stages(model: FaceModel, landmarks: np.ndarray, K: np.ndarray, scale: float,
+                idx: np.ndarray, cfg: FitConfig, stages: list[dict]) -> np.ndarray:  # fmt: skip
+    """The stages of the module notes: the initial pose, then the rigid and the shape solves
+    (the contour's landmark vertices ``idx`` re-matched in place each round), each appended to
+    ``stages`` -> the parameters (rotation vector, translation, identity, expression)."""
     weights = np.ones(N_LANDMARKS)
     weights[JAW] = cfg.contour_weight
     n_id, n_ex = model.n_identity, model.n_expression
@@ -450,13 +505,7 @@ def fit_landmarks(
     if model.expression_kind == "blendshape":
         lower[6 + n_id :], upper[6 + n_id :] = 0.0, 1.0
     lines = _contour_candidates(model, cfg.contour_band) if cfg.contour_follows_yaw else None
-    if cfg.snap_landmarks_to_surface:
-        idx = _surface_landmarks(model)
-    else:
-        idx = np.asarray(model.landmark_vertices, np.int64).copy()
     full = np.zeros(n)
-    stages: list[dict] = []
-    warnings: list[str] = []
 
     def record(name: str, t0: float) -> None:
         err = np.linalg.norm(_landmarks_of(model, full, idx, K) - landmarks, axis=1).mean()
@@ -485,12 +534,14 @@ def fit_landmarks(
             problem = _Problem(model, idx, landmarks, weights, scale, K, cfg, free)
             full = _solve(problem, full, lower, upper, iterations)
         record(name, t0)
+    return full
 
-    R, t = _rodrigues(full[:3]), full[3:6].copy()
+
+def _fit_warnings(R, t, landmarks, errors, iod: float, cfg: FitConfig) -> list[str]:
+    """What a user should know of a fit: a head turned away, a small face, a large error."""
+    warnings = []
     if t[2] <= 0 or (R @ np.array([0.0, 0.0, 1.0]))[2] > 0:
         warnings.append("the fitted head faces away from the camera or lies behind it")
-    fitted = _landmarks_of(model, full, idx, K)
-    errors = np.linalg.norm(fitted - landmarks, axis=1)
     width_px = float(np.ptp(landmarks[:, 0]))
     if width_px < cfg.small_face_px:
         warnings.append(
@@ -502,30 +553,7 @@ def fit_landmarks(
             f"landmark error {errors.mean():.1f} px is over 10% of the eye-corner distance "
             f"({iod:.1f} px): the fit may be poor"
         )
-    yaw, pitch, roll = head_angles(R)
-    stages.append(
-        {
-            "stage": "total",
-            "landmark_error_px": float(errors.mean()),
-            "seconds": time.perf_counter() - t_start,
-        }
-    )
-    return FitResult(
-        identity=full[6 : 6 + n_id].copy(),
-        expression=full[6 + n_id :].copy(),
-        camera=Camera(K, R, t, int(width), int(height)),
-        yaw=yaw,
-        pitch=pitch,
-        roll=roll,
-        detected_landmarks=landmarks.copy(),
-        fitted_landmarks=fitted,
-        landmark_error_px=float(errors.mean()),
-        landmark_error_iod=float(errors.mean() / max(iod, 1e-9)),
-        landmark_vertices=idx.copy(),
-        stages=stages,
-        warnings=warnings,
-        config=cfg,
-    )
+    return warnings
 
 
 def _landmarks_of(model: FaceModel, full: np.ndarray, idx: np.ndarray, K: np.ndarray):

@@ -255,6 +255,51 @@ class _Triangles:
         return best, bary
 
 
+def _vertex_rings(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """The triangles around each vertex (n_vertices, largest valence), padded with -1."""
+    order = np.argsort(faces.ravel(), kind="stable")
+    counts = np.bincount(faces.ravel(), minlength=n_vertices)
+    start = np.cumsum(counts) - counts
+    ring = np.full((n_vertices, max(int(counts.max()), 1)), -1, np.int64)
+    slot = np.arange(len(order)) - np.repeat(start, counts)
+    ring[faces.ravel()[order], slot] = order // 3
+    return ring
+
+
+def _closest_of_candidates(tris: _Triangles, centroid_tree, vertex_tree, ring: np.ndarray,
+                           p: np.ndarray, k: int):  # fmt: skip
+    """:func:`closest_points` for one chunk of points p (n, 3): (triangle, barycentric,
+    squared distance) of each."""
+    rows = np.arange(len(p))
+    _, near_tri = centroid_tree.query(p, k=k)
+    near_tri = np.asarray(near_tri).reshape(len(p), -1)
+    _, near_v = vertex_tree.query(p, k=1)
+    cand = np.concatenate([near_tri, ring[near_v]], 1)
+    cand = np.where(cand >= 0, cand, near_tri[:, :1])
+    d2, bary, inside = tris.plane(p, cand)
+    inside_d2 = np.where(inside, d2, np.inf)
+    pick = np.argmin(inside_d2, 1)
+    best = inside_d2[rows, pick]
+    tri = cand[rows, pick]
+    b = bary[rows, pick]
+    # A point is settled when its inside projection is no farther than any outside
+    # candidate's plane; the others also try the edges of their outside candidates.
+    lower = np.where(inside, np.inf, d2).min(1)
+    open_ = np.flatnonzero(best > lower)
+    if len(open_):
+        sub = cand[open_]
+        e_d2, e_bary = tris.edges(p[open_], sub)
+        e_d2 = np.where(inside[open_], np.inf, e_d2)
+        e_pick = np.argmin(e_d2, 1)
+        r = np.arange(len(open_))
+        closer = e_d2[r, e_pick] < best[open_]
+        moved = open_[closer]
+        best[moved] = e_d2[r, e_pick][closer]
+        tri[moved] = sub[r, e_pick][closer]
+        b[moved] = e_bary[r, e_pick][closer]
+    return tri, b, best
+
+
 def closest_points(
     vertices: np.ndarray,
     faces: np.ndarray,
@@ -281,45 +326,13 @@ def closest_points(
     k = min(k, len(f))
     centroid_tree = cKDTree(tris.corners.mean(1))
     vertex_tree = cKDTree(v)
-    # Triangles around each vertex, padded with -1 to the largest valence.
-    order = np.argsort(f.ravel(), kind="stable")
-    counts = np.bincount(f.ravel(), minlength=len(v))
-    start = np.cumsum(counts) - counts
-    ring = np.full((len(v), max(int(counts.max()), 1)), -1, np.int64)
-    slot = np.arange(len(order)) - np.repeat(start, counts)
-    ring[f.ravel()[order], slot] = order // 3
+    ring = _vertex_rings(f, len(v))
     out_tri = np.empty(len(pts), np.int64)
     out_bary = np.empty((len(pts), 3))
     out_d2 = np.empty(len(pts))
     for s in range(0, len(pts), chunk):
         p = pts[s : s + chunk]
-        rows = np.arange(len(p))
-        _, near_tri = centroid_tree.query(p, k=k)
-        near_tri = np.asarray(near_tri).reshape(len(p), -1)
-        _, near_v = vertex_tree.query(p, k=1)
-        cand = np.concatenate([near_tri, ring[near_v]], 1)
-        cand = np.where(cand >= 0, cand, near_tri[:, :1])
-        d2, bary, inside = tris.plane(p, cand)
-        inside_d2 = np.where(inside, d2, np.inf)
-        pick = np.argmin(inside_d2, 1)
-        best = inside_d2[rows, pick]
-        tri = cand[rows, pick]
-        b = bary[rows, pick]
-        # A point is settled when its inside projection is no farther than any outside
-        # candidate's plane; the others also try the edges of their outside candidates.
-        lower = np.where(inside, np.inf, d2).min(1)
-        open_ = np.flatnonzero(best > lower)
-        if len(open_):
-            sub = cand[open_]
-            e_d2, e_bary = tris.edges(p[open_], sub)
-            e_d2 = np.where(inside[open_], np.inf, e_d2)
-            e_pick = np.argmin(e_d2, 1)
-            r = np.arange(len(open_))
-            closer = e_d2[r, e_pick] < best[open_]
-            moved = open_[closer]
-            best[moved] = e_d2[r, e_pick][closer]
-            tri[moved] = sub[r, e_pick][closer]
-            b[moved] = e_bary[r, e_pick][closer]
+        tri, b, best = _closest_of_candidates(tris, centroid_tree, vertex_tree, ring, p, k)
         out_tri[s : s + len(p)] = tri
         out_bary[s : s + len(p)] = b
         out_d2[s : s + len(p)] = best

@@ -14,17 +14,19 @@ complete, so that a folder that exists is always whole). The steps and their mod
 3. the unwrap (:mod:`relightify.reconstruct.unwrap`): every texel of the layout at
    ``--tex-res`` projected into the full-resolution photo through the fitted mesh (depth test,
    normal-to-view cosine at least ``--min-cos``); the model's partial texture is its box mean
-   (a texel of the model's resolution is known when at least ``KNOWN_FRACTION`` of its
-   sub-texels are, and takes their mean);
-4. completion (:func:`relightify.complete.complete`, ``--algorithm``, ``--samples K`` draws in
-   one batch): the per-texel mean of the K completions is the result, their standard deviation
-   the uncertainty;
-5. export (:mod:`relightify.reconstruct.export`): the texture at ``--tex-res`` is the photo's
+   (a texel of the model's resolution is known when at least ``texels.KNOWN_FRACTION`` of
+   its sub-texels are, and takes their mean);
+4. completion (:mod:`relightify.reconstruct.maps`, :func:`relightify.complete.complete`,
+   ``--algorithm``, ``--samples K`` draws in one batch): the per-texel mean of the K
+   completions is the result, their standard deviation the uncertainty;
+5. the maps at ``--tex-res`` (:mod:`relightify.reconstruct.maps`): the texture is the photo's
    texels where observed and the completion (bilinearly upsampled) where hidden, blended over
-   a band of ``BLEND_BAND`` model texels inside the mask edge; the reflectance maps are
+   a band of ``texels.BLEND_BAND`` model texels inside the mask edge; the reflectance maps are
    upsampled from the model's resolution (64 px for the compact model), the diffuse albedo
-   with the photo's detail where observed (``outputs.albedo_detail``, after dividing out the
-   SH shading of the fitted geometry, ``outputs.sh_shading``).
+   with the photo's detail where observed (``albedo.albedo_detail``, after dividing out the
+   SH shading of the fitted geometry, ``albedo.sh_shading``);
+6. the files (:mod:`relightify.reconstruct.export`: maps, OBJ/MTL, glTF, Mitsuba scene) and
+   the images (:mod:`relightify.reconstruct.renders`: renders, preview, turntable).
 
 With ``--face-model bfm|flame|lsfm`` (:mod:`relightify.reconstruct.face_models`) the user's
 model is fitted instead of the shipped one, the photo unwrapped in its UV layout and resampled
@@ -47,27 +49,29 @@ from typing import Literal
 
 import numpy as np
 
-from relightify.reconstruct.outputs import DETAIL_CLIP, DETAIL_SIGMA
+from relightify.reconstruct.albedo import DETAIL_CLIP, DETAIL_SIGMA
+from relightify.reconstruct.texels import (
+    BLEND_BAND,
+    KNOWN_FRACTION,
+    blend_texture,
+    downsample_partial,
+    extend_outside,
+    face_submesh,
+    upsample,
+)
+from uvmaps.conventions import MAP_CHANNELS
 
 __all__ = [
-    "BLEND_BAND",
-    "KNOWN_FRACTION",
     "FaceResult",
     "ReconstructConfig",
     "ReconstructError",
-    "blend_texture",
-    "downsample_partial",
-    "face_submesh",
+    "RunSummary",
+    "check_config",
     "reconstruct",
     "reconstruct_face",
     "scaled_face",
     "select_faces",
 ]
-
-KNOWN_FRACTION = 0.75
-"""A texel of the model's resolution is observed when this share of its sub-texels is."""
-BLEND_BAND = 1.5
-"""Width, in model texels, of the blend from the completion to the photo inside the mask."""
 
 
 class ReconstructError(RuntimeError):
@@ -91,7 +95,7 @@ class ReconstructConfig:
     """Square size of the exported texture and maps (a multiple of the model's)."""
     albedo_detail: bool = True
     """Multiply the exported diffuse albedo, where the photo sees it, by the photo's detail
-    (``outputs.albedo_detail``: the texture over a smooth shading estimate); the 64 px maps
+    (``albedo.albedo_detail``: the texture over a smooth shading estimate); the 64 px maps
     alone lose brows, lips and pores."""
     albedo_detail_sigma: float = DETAIL_SIGMA
     """Scale, in model texels, of the Gaussian over which the shading is taken as smooth: the
@@ -100,7 +104,7 @@ class ReconstructConfig:
     """The photo's detail scales the albedo by at most this factor either way."""
     albedo_delight: bool = True
     """Before taking its detail, divide the photo by the shading that the fitted geometry and
-    the completed normals explain under a fitted order-2 SH light (``outputs.sh_shading``), so
+    the completed normals explain under a fitted order-2 SH light (``albedo.sh_shading``), so
     that less of the photo's lighting goes into the albedo (the shipped face model only: a
     user's model keeps the local ratio alone)."""
     refine: bool = False
@@ -158,86 +162,7 @@ class FaceResult:
     warnings: list[str] = field(default_factory=list)
 
 
-# ---------------------------------------------------------------------------- pure steps
-
-
-def face_submesh(mesh):
-    """The face-region triangles of a model mesh (its ``face_mask``) with only the vertices
-    they use: the part of the head the UV maps describe."""
-    from datagen.mesh import MeshData
-
-    faces = mesh.faces if mesh.face_mask is None else mesh.faces[mesh.face_mask]
-    used = np.unique(faces)
-    remap = np.full(len(mesh.vertices), -1, np.int64)
-    remap[used] = np.arange(len(used))
-    return MeshData(mesh.vertices[used], remap[faces], mesh.uv[used], mesh.normals[used],
-                    name=mesh.name)  # fmt: skip
-
-
-def downsample_partial(
-    partial: np.ndarray, known: np.ndarray, res: int, fraction: float = KNOWN_FRACTION
-) -> tuple[np.ndarray, np.ndarray]:
-    """(R, R, C) partial texture and (R, R) mask -> the model's (res, res, C) and (res, res):
-    each texel the mean of its known sub-texels, known when ``fraction`` of them are."""
-    size = partial.shape[0]
-    if size % res:
-        raise ValueError(f"--tex-res {size} must be a multiple of the model's {res} px")
-    f = size // res
-    k = known.astype(np.float64).reshape(res, f, res, f)
-    share = k.mean((1, 3))
-    total = (partial * known[..., None]).reshape(res, f, res, f, -1).sum((1, 3))
-    mean = total / np.maximum(k.sum((1, 3)), 1.0)[..., None]
-    lo_known = share >= fraction
-    return np.where(lo_known[..., None], mean, 0.0).astype(np.float32), lo_known
-
-
-def upsample(image: np.ndarray, size: int) -> np.ndarray:
-    """(r, r, C) -> (size, size, C) bilinear, texel centres aligned (edges clamped)."""
-    from skimage.transform import resize
-
-    return resize(image, (size, size, image.shape[2]), order=1, mode="edge",
-                  anti_aliasing=False).astype(np.float32)  # fmt: skip
-
-
-def blend_texture(
-    photo_texels: np.ndarray, known: np.ndarray, completion: np.ndarray, band_px: float
-) -> np.ndarray:
-    """The exported texture: ``photo_texels`` where observed, ``completion`` (same size)
-    where hidden, the weight of the photo rising linearly from 0 at the mask edge to 1 at
-    ``band_px`` texels inside it (so no step runs along the edge)."""
-    from scipy.ndimage import distance_transform_edt
-
-    inside = distance_transform_edt(known)  # distance to the nearest hidden texel
-    w = np.clip((inside - 0.5) / max(band_px, 1e-6), 0.0, 1.0)[..., None]
-    return (w * photo_texels + (1.0 - w) * completion).astype(np.float32)
-
-
-def extend_outside(image: np.ndarray, region: np.ndarray) -> np.ndarray:
-    """Texels outside ``region`` take their nearest texel inside it (no dark border bleeds
-    into bilinear lookups or mipmaps at the layout's edge)."""
-    from scipy.ndimage import distance_transform_edt
-
-    if region.all() or not region.any():
-        return image
-    _, (rows, cols) = distance_transform_edt(~region, return_indices=True)
-    return image[rows, cols]
-
-
-def posterior_stats(unit_maps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(K, H, W, 10) completions in [0, 1] -> per-texel mean and standard deviation (the
-    normals' mean renormalised after decoding)."""
-    from uvmaps.conventions import MAP_CHANNELS, decode_normals, encode_normals
-
-    mean = unit_maps.mean(0)
-    std = unit_maps.std(0)
-    a, b = MAP_CHANNELS["normals"]
-    n = decode_normals(mean[..., a:b])
-    n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-6)
-    mean[..., a:b] = encode_normals(n)
-    return mean.astype(np.float32), std.astype(np.float32)
-
-
-# ---------------------------------------------------------------------------- the run
+# ---------------------------------------------------------------------------- one face
 
 
 def _output_name(photo: Path, index: int | None) -> str:
@@ -252,126 +177,100 @@ def _finish_folder(tmp: Path, final: Path, overwrite: bool) -> None:
     tmp.rename(final)
 
 
-def reconstruct_face(
-    photo, face, model, cfg: ReconstructConfig, out: Path, detect_seconds: float = 0.0,
-    fitting_scale: float = 1.0, face_setup=None,
-) -> FaceResult:  # fmt: skip
-    """Reconstruct one detected face of a :class:`relightify.reconstruct.photo.Photo` into
-    the folder ``out`` (created; it must not exist): every file of the module notes.
-    ``detect_seconds`` and ``fitting_scale`` (of the detection, done per photo by the caller)
-    go into ``fit.json``. ``face_setup``: the morphable model fitted
-    (:func:`relightify.reconstruct.face_models.prepare_face_model` of ``cfg`` when None); a
-    user's model is unwrapped in its own layout and its maps resampled through its
-    :class:`~relightify.reconstruct.face_models.LayoutTransfer`."""
-    from datagen.face_model import FaceModel
-    from datagen.uv_raster import rasterize_uv
-    from relightify.reconstruct import export, outputs
-    from relightify.reconstruct.face_models import prepare_face_model
-    from relightify.reconstruct.fit import fit_landmarks
-    from relightify.reconstruct.unwrap import unwrap
-    from uvmaps.conventions import MAP_CHANNELS
+class _StageClock:
+    """The seconds of each stage of one face, each from the previous lap (for ``fit.json``)."""
 
-    seconds: dict[str, float] = {"detect": round(detect_seconds, 3)}
-    clock = time.perf_counter()
+    def __init__(self, detect_seconds: float) -> None:
+        self.seconds: dict[str, float] = {"detect": round(detect_seconds, 3)}
+        self._last = time.perf_counter()
 
-    def lap(stage: str) -> None:
-        nonlocal clock
+    def lap(self, stage: str) -> None:
         now = time.perf_counter()
-        seconds[stage] = round(now - clock, 3)
-        clock = now
+        self.seconds[stage] = round(now - self._last, 3)
+        self._last = now
 
-    if face_setup is None:
-        face_setup = prepare_face_model(cfg)
-    face_model = face_setup.model
-    transfer = face_setup.transfer
-    if transfer is not None and transfer.res != cfg.tex_res:
-        raise ValueError(f"the face model's layout transfer is for --tex-res {transfer.res}, "
-                         f"not {cfg.tex_res}")  # fmt: skip
-    h, w = photo.image.shape[:2]
-    fit = fit_landmarks(face_model, face.landmarks, w, h)
-    warnings = list(getattr(fit, "warnings", []))
-    box = np.asarray(face.box, float)
-    lap("fit")
-    image = photo.image.astype(np.float32) / 255.0
-    refinement: dict = {"enabled": cfg.refine}
-    if cfg.refine:
-        from relightify.reconstruct.refine import RefineConfig, RefineError, refine_fit
 
-        try:
-            refine_cfg = RefineConfig(reject_tolerance_px=cfg.refine_tolerance_px)
-            refined = refine_fit(face_model, fit, image, face.landmarks, refine_cfg)
-        except RefineError as err:
-            refinement.update(kept=False, reason=str(err))
-            warnings.append(f"photometric refinement skipped: {err}")
-        else:
-            fit = refined.fit
-            refinement.update(refined.to_json())
-            if not refined.kept:
-                warnings.append(f"photometric refinement rejected: {refined.reason}")
-        lap("refine")
+@dataclass
+class _Texels:
+    """The photo unwrapped at ``--tex-res`` through the fitted mesh: the partial texture, its
+    known mask and the face region in the shipped layout (what completion and export take),
+    and for a user's model the same three in its own layout as unwrapped (``user``)."""
 
-    mesh = face_submesh(face_model.mesh(fit.identity, fit.expression, name="face"))
+    mesh: object
+    raster: object
+    partial_hi: np.ndarray
+    known_hi: np.ndarray
+    region_hi: np.ndarray
+    user: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+
+def _refine(face_model, fit, image: np.ndarray, landmarks, cfg: ReconstructConfig):
+    """``--refine``: the photometric refinement of the landmark fit -> (the fit to use, the
+    ``refine`` record of ``fit.json``, warnings); a refinement that cannot run is skipped."""
+    from relightify.reconstruct.refine import RefineConfig, RefineError, refine_fit
+
+    record: dict = {"enabled": True}
+    try:
+        refine_cfg = RefineConfig(reject_tolerance_px=cfg.refine_tolerance_px)
+        refined = refine_fit(face_model, fit, image, landmarks, refine_cfg)
+    except RefineError as err:
+        record.update(kept=False, reason=str(err))
+        return fit, record, [f"photometric refinement skipped: {err}"]
+    record.update(refined.to_json())
+    if not refined.kept:
+        return refined.fit, record, [f"photometric refinement rejected: {refined.reason}"]
+    return refined.fit, record, []
+
+
+def _unwrap_face(face_model, fit, image: np.ndarray, cfg: ReconstructConfig, transfer) -> _Texels:
+    """The fitted mesh's face region and the photo's texels through it (module notes, step 3);
+    with a user's model (``transfer``) resampled into the shipped layout."""
+    from datagen.uv_raster import rasterize_uv
+    from relightify.reconstruct.unwrap import unwrap
     from relightify.reconstruct.views import geometry_buffers
 
+    mesh = face_submesh(face_model.mesh(fit.identity, fit.expression, name="face"))
     buffers = geometry_buffers(mesh, fit.camera, image)
     raster = rasterize_uv(mesh, cfg.tex_res)
     partial_hi, known_hi = unwrap(buffers, fit.camera, raster, min_cos=cfg.min_cos)
     region_hi = raster.covered | known_hi
-    if transfer is not None:
-        # The photo in the user's layout (kept for export), then in the shipped layout.
-        user_partial_hi, user_known_hi, user_region_hi = partial_hi, known_hi, region_hi
-        partial_hi, known_hi = transfer.to_shipped.resample_known(partial_hi, known_hi)
-        region_hi = transfer.to_shipped.valid | known_hi
-    res = model.res
-    partial, known = downsample_partial(partial_hi, known_hi, res)
-    layout = FaceModel.default().face_mask_texture(res)
-    known &= layout
-    lap("unwrap")
-    if not known.any():
-        raise ReconstructError("no texel of the face is visible in the photo after the fit")
+    if transfer is None:
+        return _Texels(mesh, raster, partial_hi, known_hi, region_hi)
+    # The photo in the user's layout (kept for export), then in the shipped layout.
+    user = (partial_hi, known_hi, region_hi)
+    partial_hi, known_hi = transfer.to_shipped.resample_known(partial_hi, known_hi)
+    region_hi = transfer.to_shipped.valid | known_hi
+    return _Texels(mesh, raster, partial_hi, known_hi, region_hi, user)
 
-    maps_k = outputs.complete_maps(model, partial, known, layout, cfg)
-    mean, std = posterior_stats(maps_k)
-    lap("complete")
 
-    delight = cfg.albedo_detail and cfg.albedo_delight and transfer is None
-    final = outputs.export_maps(
-        mean, partial_hi, known_hi, region_hi, cfg.tex_res, res,
-        cfg.albedo_detail_sigma if cfg.albedo_detail else None, cfg.albedo_detail_clip,
-        raster if delight else None,
-    )  # fmt: skip
-    observed_share = float(known_hi[region_hi].mean())
-    from envmaps import DEFAULT_FOLDER
+def _to_user_layout(final: dict, std_maps: dict | None, transfer, user, tex_res: int, res: int):
+    """The exported maps (and standard deviations) resampled into the user's layout, the
+    texture the photo's own texels where the user's layout saw them (not resampled twice)."""
+    user_partial_hi, user_known_hi, user_region_hi = user
+    final = transfer.maps_to_user(final)
+    band = BLEND_BAND * tex_res / res
+    final["texture"] = extend_outside(
+        blend_texture(user_partial_hi, user_known_hi, final["texture"], band), user_region_hi
+    )
+    if std_maps is not None:
+        std_maps = {n: transfer.to_user.resample(upsample(s, tex_res))
+                    for n, s in std_maps.items()}  # fmt: skip
+        std_maps = {n: extend_outside(np.maximum(s, 0.0), transfer.to_user.valid)
+                    for n, s in std_maps.items()}  # fmt: skip
+    return final, std_maps
 
-    std_maps = None
-    if cfg.samples > 1:
-        std_maps = {n: std[..., a:b] for n, (a, b) in MAP_CHANNELS.items()}
-    if transfer is not None:
-        final = transfer.maps_to_user(final)
-        # The photo's own texels where the user's layout saw them (not resampled twice).
-        band = BLEND_BAND * cfg.tex_res / res
-        final["texture"] = extend_outside(
-            blend_texture(user_partial_hi, user_known_hi, final["texture"], band),
-            user_region_hi,
-        )
-        if std_maps is not None:
-            std_maps = {n: transfer.to_user.resample(upsample(s, cfg.tex_res))
-                        for n, s in std_maps.items()}  # fmt: skip
-            std_maps = {n: extend_outside(np.maximum(s, 0.0), transfer.to_user.valid)
-                        for n, s in std_maps.items()}  # fmt: skip
-        partial_hi, known_hi, region_hi = user_partial_hi, user_known_hi, user_region_hi
-    files = export.write_all(out, mesh, final, std_maps, known_mask=known_hi, camera=fit.camera,
-                             envmap_path=DEFAULT_FOLDER / f"{cfg.relight_envmap}.exr")  # fmt: skip
-    lap("export")
-    renders = outputs.write_renders(out, photo, fit, mesh, final, partial_hi, known_hi,
-                                    region_hi, std if cfg.samples > 1 else None, cfg)  # fmt: skip
-    lap("render")
-    record = {
+
+def _fit_record(photo, face, fit, refinement: dict, face_setup, cfg: ReconstructConfig, res: int,
+                observed_share: float, delight: bool, files: list[str], seconds: dict,
+                warnings: list[str], fitting_scale: float) -> dict:  # fmt: skip
+    """What ``fit.json`` holds of one face."""
+    h, w = photo.image.shape[:2]
+    return {
         "photo": str(photo.path),
         "photo_size": [w, h],
         "photo_notes": photo.notes,
         "detector_score": float(face.score),
-        "face_box": [float(v) for v in box],
+        "face_box": [float(v) for v in np.asarray(face.box, float)],
         "fit": fit.to_json(),
         "refine": refinement,
         "model": {"checkpoint": str(cfg.checkpoint or "default"), "res": res},
@@ -389,13 +288,102 @@ def reconstruct_face(
             "clip": cfg.albedo_detail_clip,
             "sh_delight": delight,
         },
-        "files": sorted([*files, *renders]),
+        "files": sorted(files),
         "stage_seconds": seconds,
         "warnings": warnings,
         "fitting_scale": fitting_scale,
     }
+
+
+def _write_face(out: Path, photo, fit, texels: _Texels, mean, std, transfer,
+                cfg: ReconstructConfig, res: int, clock: _StageClock):  # fmt: skip
+    """Steps 5 and 6 of the module notes: the maps at ``--tex-res`` from the completions'
+    ``mean`` and ``std`` (for a user's model back in its layout), their files and the images
+    -> (the files written, the observed share of the face region, whether the photo was
+    divided by its SH shading)."""
+    from envmaps import DEFAULT_FOLDER
+    from relightify.reconstruct import export, maps, renders
+
+    delight = cfg.albedo_detail and cfg.albedo_delight and transfer is None
+    final = maps.export_maps(
+        mean, texels.partial_hi, texels.known_hi, texels.region_hi, cfg.tex_res, res,
+        cfg.albedo_detail_sigma if cfg.albedo_detail else None, cfg.albedo_detail_clip,
+        texels.raster if delight else None,
+    )  # fmt: skip
+    observed_share = float(texels.known_hi[texels.region_hi].mean())
+    std_maps = None
+    if cfg.samples > 1:
+        std_maps = {n: std[..., a:b] for n, (a, b) in MAP_CHANNELS.items()}
+    shown = (texels.partial_hi, texels.known_hi, texels.region_hi)
+    if transfer is not None:
+        final, std_maps = _to_user_layout(final, std_maps, transfer, texels.user, cfg.tex_res,
+                                          res)  # fmt: skip
+        shown = texels.user
+    files = export.write_all(out, texels.mesh, final, std_maps, known_mask=shown[1],
+                             camera=fit.camera,
+                             envmap_path=DEFAULT_FOLDER / f"{cfg.relight_envmap}.exr")  # fmt: skip
+    clock.lap("export")
+    files += renders.write_renders(out, photo, fit, texels.mesh, final, *shown,
+                                   std if cfg.samples > 1 else None, cfg)  # fmt: skip
+    clock.lap("render")
+    return files, observed_share, delight
+
+
+def reconstruct_face(
+    photo, face, model, cfg: ReconstructConfig, out: Path, detect_seconds: float = 0.0,
+    fitting_scale: float = 1.0, face_setup=None,
+) -> FaceResult:  # fmt: skip
+    """Reconstruct one detected face of a :class:`relightify.reconstruct.photo.Photo` into
+    the folder ``out`` (created; it must not exist): every file of the module notes.
+    ``detect_seconds`` and ``fitting_scale`` (of the detection, done per photo by the caller)
+    go into ``fit.json``. ``face_setup``: the morphable model fitted
+    (:func:`relightify.reconstruct.face_models.prepare_face_model` of ``cfg`` when None); a
+    user's model is unwrapped in its own layout and its maps resampled through its
+    :class:`~relightify.reconstruct.face_models.LayoutTransfer`."""
+    from datagen.face_model import FaceModel
+    from relightify.reconstruct import maps
+    from relightify.reconstruct.face_models import prepare_face_model
+    from relightify.reconstruct.fit import fit_landmarks
+
+    clock = _StageClock(detect_seconds)
+    if face_setup is None:
+        face_setup = prepare_face_model(cfg)
+    transfer = face_setup.transfer
+    if transfer is not None and transfer.res != cfg.tex_res:
+        raise ValueError(f"the face model's layout transfer is for --tex-res {transfer.res}, "
+                         f"not {cfg.tex_res}")  # fmt: skip
+    h, w = photo.image.shape[:2]
+    fit = fit_landmarks(face_setup.model, face.landmarks, w, h)
+    warnings = list(getattr(fit, "warnings", []))
+    clock.lap("fit")
+    image = photo.image.astype(np.float32) / 255.0
+    refinement: dict = {"enabled": cfg.refine}
+    if cfg.refine:
+        fit, refinement, refine_warnings = _refine(face_setup.model, fit, image, face.landmarks,
+                                                   cfg)  # fmt: skip
+        warnings += refine_warnings
+        clock.lap("refine")
+
+    texels = _unwrap_face(face_setup.model, fit, image, cfg, transfer)
+    res = model.res
+    partial, known = downsample_partial(texels.partial_hi, texels.known_hi, res)
+    layout = FaceModel.default().face_mask_texture(res)
+    known &= layout
+    clock.lap("unwrap")
+    if not known.any():
+        raise ReconstructError("no texel of the face is visible in the photo after the fit")
+    mean, std = maps.posterior_stats(maps.complete_maps(model, partial, known, layout, cfg))
+    clock.lap("complete")
+
+    files, observed_share, delight = _write_face(out, photo, fit, texels, mean, std, transfer,
+                                                 cfg, res, clock)  # fmt: skip
+    record = _fit_record(photo, face, fit, refinement, face_setup, cfg, res, observed_share,
+                         delight, files, clock.seconds, warnings, fitting_scale)  # fmt: skip
     (out / "fit.json").write_text(json.dumps(record, indent=1) + "\n")
-    return FaceResult(out, float(fit.landmark_error_px), seconds, warnings)
+    return FaceResult(out, float(fit.landmark_error_px), clock.seconds, warnings)
+
+
+# ---------------------------------------------------------------------------- the run
 
 
 @dataclass
@@ -469,6 +457,63 @@ def check_config(cfg: ReconstructConfig, out: Path) -> None:
         raise ValueError(f"--algorithm {cfg.algorithm}: {err}") from None
 
 
+def _load_model(cfg: ReconstructConfig, model, device):
+    """``model``, or the checkpoint of ``cfg``, on ``device`` in evaluation mode."""
+    if model is None:
+        from relightify.model import DEFAULT_CHECKPOINT, LatentModel
+
+        model = LatentModel.from_checkpoint(cfg.checkpoint or DEFAULT_CHECKPOINT)
+    return model.to(device).eval()
+
+
+def _face_folder(out: Path, name: str, cfg: ReconstructConfig, photo, face, model, scale: float,
+                 detect_seconds: float, face_setup) -> FaceResult:  # fmt: skip
+    """:func:`reconstruct_face` into ``out/name``, written as ``.<name>.partial`` and renamed
+    when complete (removed if anything fails)."""
+    final = out / name
+    if final.exists() and not cfg.overwrite:
+        raise ReconstructError(f"{final} exists (pass --overwrite to replace it)")
+    tmp = out / f".{name}.partial"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    try:
+        result = reconstruct_face(photo, scaled_face(face, scale), model, cfg, tmp,
+                                  detect_seconds, scale, face_setup)  # fmt: skip
+        _finish_folder(tmp, final, cfg.overwrite)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    result.folder = final
+    return result
+
+
+def _reconstruct_photo(path: Path, repeat: int, out: Path, cfg: ReconstructConfig, model,
+                       detector, face_setup, summary: RunSummary) -> None:  # fmt: skip
+    """Every face asked for in the photo at ``path`` (the ``repeat``-th photo of its stem,
+    from 0) into ``summary.written``, one folder each."""
+    from tqdm import tqdm
+
+    from relightify.reconstruct.photo import fitting_image, read_photo
+
+    photo = read_photo(path)
+    small, scale = fitting_image(photo.image, cfg.max_fit_side)
+    t0 = time.perf_counter()
+    faces = detector.detect(small)
+    detect_seconds = time.perf_counter() - t0
+    if not faces:
+        raise ReconstructError(f"{path}: no face found")
+    for index, face in select_faces(faces, cfg.all_faces):
+        name = _output_name(path, index)
+        if repeat:
+            name = f"{name}_{repeat}"
+        result = _face_folder(out, name, cfg, photo, face, model, scale, detect_seconds,
+                              face_setup)  # fmt: skip
+        for warning in result.warnings:
+            tqdm.write(f"relightify.reconstruct: warning: {name}: {warning}")
+        summary.written.append(result)
+
+
 def reconstruct(
     photos: list[Path], out: Path, cfg: ReconstructConfig, *, model=None, detector=None,
     progress: bool = True,
@@ -484,7 +529,7 @@ def reconstruct(
     from datagen.face_detect import DlibDetector, LandmarkError
     from relightify.devices import torch_device
     from relightify.reconstruct.face_models import prepare_face_model
-    from relightify.reconstruct.photo import PhotoError, fitting_image, list_photos, read_photo
+    from relightify.reconstruct.photo import PhotoError, list_photos
 
     check_config(cfg, out)
     device = torch_device(cfg.device)
@@ -492,48 +537,16 @@ def reconstruct(
     face_setup = prepare_face_model(cfg)
     if cfg.threads is not None:
         torch.set_num_threads(cfg.threads)
-    if model is None:
-        from relightify.model import DEFAULT_CHECKPOINT, LatentModel
-
-        model = LatentModel.from_checkpoint(cfg.checkpoint or DEFAULT_CHECKPOINT)
-    model = model.to(device).eval()
+    model = _load_model(cfg, model, device)
     detector = detector if detector is not None else DlibDetector()
     out.mkdir(parents=True, exist_ok=True)
     summary = RunSummary()
     stems: dict[str, int] = {}
     for path in tqdm(paths, desc="reconstruct", unit="photo", disable=not progress):
-        stem_count = stems.get(path.stem, 0)
-        stems[path.stem] = stem_count + 1
+        repeat = stems.get(path.stem, 0)
+        stems[path.stem] = repeat + 1
         try:
-            photo = read_photo(path)
-            small, scale = fitting_image(photo.image, cfg.max_fit_side)
-            t0 = time.perf_counter()
-            faces = detector.detect(small)
-            detect_seconds = time.perf_counter() - t0
-            if not faces:
-                raise ReconstructError(f"{path}: no face found")
-            for index, face in select_faces(faces, cfg.all_faces):
-                name = _output_name(path, index)
-                if stem_count:
-                    name = f"{name}_{stem_count}"
-                final = out / name
-                if final.exists() and not cfg.overwrite:
-                    raise ReconstructError(f"{final} exists (pass --overwrite to replace it)")
-                tmp = out / f".{name}.partial"
-                if tmp.exists():
-                    shutil.rmtree(tmp)
-                tmp.mkdir()
-                try:
-                    result = reconstruct_face(photo, scaled_face(face, scale), model, cfg, tmp,
-                                              detect_seconds, scale, face_setup)  # fmt: skip
-                    _finish_folder(tmp, final, cfg.overwrite)
-                except BaseException:
-                    shutil.rmtree(tmp, ignore_errors=True)
-                    raise
-                result.folder = final
-                for warning in result.warnings:
-                    tqdm.write(f"relightify.reconstruct: warning: {name}: {warning}")
-                summary.written.append(result)
+            _reconstruct_photo(path, repeat, out, cfg, model, detector, face_setup, summary)
         except (PhotoError, LandmarkError, ReconstructError) as err:
             message = str(err) if str(path) in str(err) else f"{path}: {err}"
             summary.failed[str(path)] = message

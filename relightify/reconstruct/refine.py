@@ -22,13 +22,10 @@ face held at 1 per channel: albedo and light are known only up to a scale per ch
 the light takes), ``light`` L_lm (9 x 3 radiance SH coefficients of the distant light, in the
 camera frame: x right, y down, z forward), ``n_i`` the vertex normal in the camera frame,
 ``I`` the photo in linear RGB (sRGB decoded), ``u_i`` the pixel of vertex i. The model colour
-is the Lambertian radiance under an environment expanded to order 2, Ramamoorthi and
-Hanrahan, "An Efficient Representation for Irradiance Environment Maps", SIGGRAPH 2001:
+is the Lambertian radiance under an environment expanded to order 2 (Ramamoorthi and
+Hanrahan 2001; the harmonics Y_lm and band weights A_l of :mod:`relightify.spherical_harmonics`):
 
-    E(n) = sum_{l<=2, m} A_l L_lm Y_lm(n)                  (their eq. 7)
-    A_0 = pi,  A_1 = 2 pi / 3,  A_2 = pi / 4                (their eq. 8)
-    Y_00 = 0.282095;  Y_1m = 0.488603 (y, z, x);  Y_2-2 = 1.092548 xy;  Y_2-1 = 1.092548 yz;
-    Y_20 = 0.315392 (3 z^2 - 1);  Y_21 = 1.092548 xz;  Y_22 = 0.546274 (x^2 - y^2)   (eq. 3)
+    E(n) = sum_{l<=2, m} A_l L_lm Y_lm(n)                  (irradiance)
     c_i = rho_i E(n_i) / pi                                 (outgoing radiance)
 
 Energy (``s`` and ``w_k`` as in fit.py; ``h_d`` the Huber function of width ``d`` =
@@ -70,21 +67,14 @@ import numpy as np
 from datagen.camera import Camera
 from datagen.face_model import FaceModel
 from relightify.reconstruct.fit import EYE_CORNERS, JAW, FitResult, head_angles
+from relightify.spherical_harmonics import (
+    fit_sh_ridge,
+    lambertian_weights,
+    sh_basis_torch,
+    sh_radiance_torch,
+)
 
-__all__ = [
-    "SH_BAND_WEIGHTS",
-    "RefineConfig",
-    "RefineError",
-    "Refinement",
-    "refine_fit",
-    "sh_basis",
-    "sh_radiance",
-]
-
-SH_BAND_WEIGHTS = (math.pi, 2.0 * math.pi / 3.0, math.pi / 4.0)
-"""A_l of Ramamoorthi and Hanrahan (2001, eq. 8): the clamped cosine's SH band weights."""
-_SH_BAND = (0, 1, 1, 1, 2, 2, 2, 2, 2)
-"""The band l of each of the 9 coefficients, in the order of :func:`sh_basis`."""
+__all__ = ["RefineConfig", "RefineError", "Refinement", "refine_fit"]
 
 
 class RefineError(ValueError):
@@ -197,40 +187,6 @@ class Refinement:
         return out
 
 
-# ----------------------------------------------------------------------------- SH shading
-
-
-def sh_basis(normals):
-    """Real SH Y_lm (..., 9) of unit normals (..., 3) (torch tensor), orders of the module
-    notes: Y_00, Y_1-1, Y_10, Y_11, Y_2-2, Y_2-1, Y_20, Y_21, Y_22."""
-    import torch
-
-    x, y, z = normals[..., 0], normals[..., 1], normals[..., 2]
-    return torch.stack(
-        [
-            torch.full_like(x, 0.282095),
-            0.488603 * y,
-            0.488603 * z,
-            0.488603 * x,
-            1.092548 * x * y,
-            1.092548 * y * z,
-            0.315392 * (3.0 * z * z - 1.0),
-            1.092548 * x * z,
-            0.546274 * (x * x - y * y),
-        ],
-        -1,
-    )
-
-
-def sh_radiance(normals, light):
-    """E(n) / pi (..., C): the radiance of a white Lambertian surface with unit normals
-    (..., 3) under the distant light of SH coefficients ``light`` (9, C) (module notes)."""
-    import torch
-
-    band = torch.tensor([SH_BAND_WEIGHTS[b] / math.pi for b in _SH_BAND], dtype=light.dtype)
-    return (sh_basis(normals) * band) @ light
-
-
 # ----------------------------------------------------------------------------- geometry
 
 
@@ -238,7 +194,7 @@ def sh_radiance(normals, light):
 class _Surface:
     """The face region's vertices and the arrays the energy needs, as torch tensors."""
 
-    used: np.ndarray  # (N,) model vertex indices (the order of pipeline.face_submesh)
+    used: np.ndarray  # (N,) model vertex indices (the order of texels.face_submesh)
     uv: np.ndarray  # (N, 2), for the ray-cast mesh
     triangles: object  # (F, 3) into used
     mean: object  # (N, 3)
@@ -382,10 +338,6 @@ class _AlbedoPriors:
         return np.maximum(out, 1e-3)
 
 
-def _albedo_priors(surf: _Surface, cfg: RefineConfig) -> _AlbedoPriors:
-    return _AlbedoPriors(surf, cfg)
-
-
 # ----------------------------------------------------------------------------- the photo
 
 
@@ -436,7 +388,233 @@ def _sample(crop: _Crop, pix):
     return out[0, :, 0].T
 
 
+# ----------------------------------------------------------------------------- the energy
+
+
+def _fit_light(basis, photo, albedo, weight, light, penalty, later_round: bool) -> None:
+    """The light (K, 3), in place, by the reweighted least squares of each channel for the
+    visible vertices' albedo (V, 3); in the first round, while no light is known, albedo 1
+    (the weights are all 1 then)."""
+    for c in range(3):
+        scale = albedo[:, c] if later_round or light.any() else None
+        light[:, c] = fit_sh_ridge(basis, photo[:, c], penalty, weight[:, c], scale)
+
+
+class _Photometric:
+    """The refinement's unknowns and energy on one photo (module notes): the rotation vector
+    ``w`` (a left increment of the fit's R), the translation increment ``dt``, the identity
+    ``alpha`` and expression ``beta`` (autograd), and the light and albedo (closed form)."""
+
+    def __init__(self, model: FaceModel, fit: FitResult, image, lm_target, cfg: RefineConfig):
+        import torch
+
+        cam = fit.camera
+        self.cfg = cfg
+        self.crop = _crop(image, lm_target, np.asarray(cam.K, np.float64), cfg)
+        self.surf = surf = _surface(model, fit.landmark_vertices)
+        self.dtype = dtype = torch.float64
+        self.K_photo = torch.from_numpy(np.asarray(cam.K, np.float64))
+        self.K_crop = torch.from_numpy(self.crop.K)
+        self.R0 = torch.from_numpy(np.asarray(cam.R, np.float64))
+        self.t0 = torch.from_numpy(np.asarray(cam.t, np.float64))
+        self.iod = float(np.linalg.norm(lm_target[EYE_CORNERS[0]] - lm_target[EYE_CORNERS[1]]))
+        self.sigma = fit.config.landmark_sigma * max(self.iod, 1.0)
+        lm_w = np.ones(68)
+        lm_w[JAW] = fit.config.contour_weight
+        self.lm_w = torch.from_numpy(lm_w)
+        self.lm_t = torch.from_numpy(lm_target)
+        self.id_prior = fit.config.identity_prior if cfg.identity_prior is None \
+            else cfg.identity_prior  # fmt: skip
+        self.ex_prior = fit.config.expression_prior if cfg.expression_prior is None \
+            else cfg.expression_prior  # fmt: skip
+        self.bounded = model.expression_kind == "blendshape"
+        self.n_sh = n_sh = (cfg.sh_order + 1) ** 2
+        self.w = torch.zeros(3, dtype=dtype, requires_grad=True)
+        self.dt = torch.zeros(3, dtype=dtype, requires_grad=True)
+        self.alpha = torch.tensor(fit.identity, dtype=dtype, requires_grad=True)
+        self.beta = torch.tensor(fit.expression, dtype=dtype, requires_grad=True)
+        self.raw_albedo = torch.ones((len(surf.used), 3), dtype=dtype)
+        self.light_free = torch.zeros((n_sh, 3), dtype=dtype)
+        self.priors = _AlbedoPriors(surf, cfg)
+        self.band = torch.tensor(lambertian_weights(n_sh), dtype=dtype)
+
+    def geometry(self):
+        """R, t, the face vertices x (model frame), x_cam and the unit normals (camera frame)."""
+        import torch
+
+        R = _rotation(self.w) @ self.R0
+        t = self.t0 + self.dt
+        x = self.surf.mean + (self.surf.basis @ torch.cat([self.alpha, self.beta])).view(-1, 3)
+        x_cam = x @ R.T + t
+        return R, t, x, x_cam, _vertex_normals(x_cam, self.surf.triangles)
+
+    def visibility(self):
+        """Indices of the vertices the photo observes (module notes), without gradient."""
+        import torch
+
+        from datagen.mesh import MeshData
+        from relightify.reconstruct.unwrap import visible_points
+        from relightify.reconstruct.views import geometry_buffers
+
+        cfg, crop = self.cfg, self.crop
+        with torch.no_grad():
+            R, t, x, _, normals = self.geometry()
+            x_np = x.numpy()
+            camera = Camera(crop.K, R.numpy(), t.numpy(), crop.width, crop.height)
+            mesh = MeshData(x_np, self.surf.triangles.numpy(), self.surf.uv)
+            buffers = geometry_buffers(mesh, camera)
+            n_world = normals.numpy() @ R.numpy()  # camera -> model frame
+            seen = visible_points(buffers, camera, x_np, n_world, cfg.min_cos, cfg.depth_tolerance)
+        return torch.from_numpy(np.flatnonzero(seen))
+
+    def albedo(self):
+        return self.raw_albedo / self.raw_albedo.mean(0)
+
+    def light_full(self):
+        """The light's 9 x 3 coefficients (the bands above ``sh_order`` 0)."""
+        import torch
+
+        if self.n_sh == 9:
+            return self.light_free
+        return torch.cat([self.light_free, torch.zeros((9 - self.n_sh, 3), dtype=self.dtype)])
+
+    def terms(self, visible):
+        """The energy of the module notes and the RMS photometric residual."""
+        import torch
+
+        cfg, surf, alpha, beta = self.cfg, self.surf, self.alpha, self.beta
+        R, t, _, x_cam, normals = self.geometry()
+        photo = _sample(self.crop, _project(x_cam[visible], self.K_crop))
+        colour = self.albedo()[visible] * sh_radiance_torch(normals[visible], self.light_full())
+        residual = photo - colour
+        photometric = (
+            torch.nn.functional.huber_loss(
+                residual, torch.zeros_like(residual), delta=cfg.huber_delta, reduction="mean"
+            )
+            / cfg.huber_delta**2
+        )
+        lm_x = surf.lm_mean + (surf.lm_basis @ torch.cat([alpha, beta])).view(-1, 3)
+        lm_px = _project(lm_x @ R.T + t, self.K_photo)
+        landmark = (self.lm_w * ((lm_px - self.lm_t) ** 2).sum(1)).sum() / self.sigma**2
+        prior = self.id_prior * (alpha**2).sum() + self.ex_prior * (beta**2).sum()
+        a = self.albedo()
+        smooth = ((a[surf.edges[:, 0]] - a[surf.edges[:, 1]]) ** 2).sum(1).mean()
+        sym = ((a[surf.mirror[:, 0]] - a[surf.mirror[:, 1]]) ** 2).sum(1).mean() if len(
+            surf.mirror) else torch.zeros((), dtype=self.dtype)  # fmt: skip
+        energy = (cfg.photometric_weight * photometric + cfg.landmark_weight * landmark + prior
+                  + cfg.albedo_smoothness * smooth + cfg.albedo_symmetry * sym)  # fmt: skip
+        rms = torch.sqrt((residual.detach() ** 2).mean())
+        return energy, float(rms)
+
+    def solve_light_albedo(self, visible) -> None:
+        """Alternate the light (weighted least squares) and the albedo (a sparse linear solve
+        with its priors) for the current geometry, Huber by reweighting (module notes)."""
+        import torch
+
+        cfg, n_sh = self.cfg, self.n_sh
+        with torch.no_grad():
+            _, _, _, x_cam, normals = self.geometry()
+            photo = _sample(self.crop, _project(x_cam[visible], self.K_crop)).numpy()
+            basis = (sh_basis_torch(normals[visible])[:, :n_sh] * self.band).numpy()
+            a = self.albedo().numpy().copy()
+            light = self.light_free.numpy().copy()
+            weight = np.ones_like(photo)
+            for round_ in range(cfg.light_rounds):
+                av = a[visible.numpy()]
+                _fit_light(basis, photo, av, weight, light, 1e-9 * np.eye(n_sh), round_ > 0)
+                shading = basis @ light
+                a = self.priors.solve(visible.numpy(), shading, photo, weight, a)
+                residual = a[visible.numpy()] * shading - photo
+                weight = np.minimum(1.0, cfg.huber_delta / np.maximum(np.abs(residual), 1e-12))
+            scale = a.mean(0)
+            self.raw_albedo.copy_(torch.from_numpy(a / scale).clamp_min(1e-3))
+            self.light_free.copy_(torch.from_numpy(light * scale))
+
+    def adam_stage(self, visible) -> list[float]:
+        """Step (2) of the module notes: ``iterations`` Adam steps on pose and shape, the
+        light and albedo re-solved every ``appearance_every``; the energy every 10 steps."""
+        import torch
+
+        cfg = self.cfg
+        adam = _Adam([([self.w, self.dt], cfg.pose_lr), ([self.alpha, self.beta], cfg.shape_lr)])
+        losses: list[float] = []
+        for it in range(cfg.iterations):
+            if it and it % cfg.visibility_every == 0:
+                visible = self.visibility()
+            if it and it % cfg.appearance_every == 0:
+                self.solve_light_albedo(visible)
+            adam.zero_grad()
+            energy, _ = self.terms(visible)
+            energy.backward()
+            adam.step()
+            if self.bounded:
+                with torch.no_grad():
+                    self.beta.clamp_(0.0, 1.0)
+            if it % 10 == 0:
+                losses.append(float(energy.detach()))
+        return losses
+
+
 # ----------------------------------------------------------------------------- public
+
+
+def _landmark_target(fit: FitResult, image: np.ndarray, landmarks) -> np.ndarray:
+    """The (68, 2) landmarks the refinement keeps the fit to; refuses an image that is not
+    the one the fit's camera sees."""
+    cam = fit.camera
+    if image.ndim != 3 or image.shape[2] != 3 or image.shape[:2] != (cam.height, cam.width):
+        raise RefineError(f"image must be ({cam.height}, {cam.width}, 3) as the fit's camera, "
+                          f"got {image.shape}")  # fmt: skip
+    lm_target = np.asarray(fit.detected_landmarks if landmarks is None else landmarks, np.float64)
+    if lm_target.shape != (68, 2):
+        raise RefineError(f"landmarks must be (68, 2) pixels, got {lm_target.shape}")
+    return lm_target
+
+
+def _refinement(model: FaceModel, fit: FitResult, problem: _Photometric, R, t, lm_target,
+                cfg: RefineConfig, t_start: float, **stats) -> Refinement:  # fmt: skip
+    """Step (3) of the module notes: the refined fit with its landmark error as fit.py reports
+    it, against the landmark fit's, and the rejection rule; ``stats``: the photometric RMS,
+    visible vertex counts and losses of steps (1) and (2)."""
+    cam = fit.camera
+    R_np, t_np = R.numpy().copy(), t.numpy().copy()
+    refined_camera = Camera(np.asarray(cam.K, np.float64), R_np, t_np, cam.width, cam.height)
+    identity = problem.alpha.detach().numpy().copy()
+    expression = problem.beta.detach().numpy().copy()
+    fitted = refined_camera.project(
+        model.vertices(identity, expression)[fit.landmark_vertices].astype(np.float64)
+    )
+    errors = np.linalg.norm(fitted - lm_target, axis=1)
+    before = float(np.linalg.norm(fit.fitted_landmarks - lm_target, axis=1).mean())
+    after = float(errors.mean())
+    change = np.clip((np.trace(R_np @ np.asarray(cam.R, np.float64).T) - 1.0) / 2.0, -1.0, 1.0)
+    kept = after <= before + cfg.reject_tolerance_px
+    reason = "" if kept else (f"landmark error rose from {before:.3f} to {after:.3f} px "
+                              f"(tolerance {cfg.reject_tolerance_px} px)")  # fmt: skip
+    seconds = time.perf_counter() - t_start
+    stage = {"stage": "refine", "landmark_error_px": after, "seconds": seconds, "kept": kept}
+    yaw, pitch, roll = head_angles(R_np)
+    refined = replace(fit, identity=identity, expression=expression, camera=refined_camera,
+                      yaw=yaw, pitch=pitch, roll=roll, fitted_landmarks=fitted,
+                      landmark_error_px=after, landmark_error_iod=after / max(problem.iod, 1e-9),
+                      stages=[*fit.stages, stage])  # fmt: skip
+    return Refinement(
+        fit=refined if kept else replace(fit, stages=[*fit.stages, stage]),
+        refined=refined,
+        kept=kept,
+        reason=reason,
+        landmark_error_px_before=before,
+        landmark_error_px_after=after,
+        photometric_rms_before=stats["rms_before"],
+        photometric_rms_after=stats["rms_after"],
+        visible_vertices_before=stats["visible_before"],
+        visible_vertices_after=stats["visible_after"],
+        sh=problem.light_full().detach().numpy().copy(),
+        pose_change_deg=float(np.degrees(np.arccos(change))),
+        seconds=seconds,
+        loss=stats["losses"],
+        config=cfg,
+    )
 
 
 def refine_fit(
@@ -455,190 +633,27 @@ def refine_fit(
     cfg.check()
     t_start = time.perf_counter()
     image = np.asarray(image, np.float64)
-    cam = fit.camera
-    if image.ndim != 3 or image.shape[2] != 3 or image.shape[:2] != (cam.height, cam.width):
-        raise RefineError(f"image must be ({cam.height}, {cam.width}, 3) as the fit's camera, "
-                          f"got {image.shape}")  # fmt: skip
-    lm_target = np.asarray(fit.detected_landmarks if landmarks is None else landmarks, np.float64)
-    if lm_target.shape != (68, 2):
-        raise RefineError(f"landmarks must be (68, 2) pixels, got {lm_target.shape}")
-    crop = _crop(image, lm_target, np.asarray(cam.K, np.float64), cfg)
-    surf = _surface(model, fit.landmark_vertices)
-    dtype = torch.float64
-    K_photo = torch.from_numpy(np.asarray(cam.K, np.float64))
-    K_crop = torch.from_numpy(crop.K)
-    R0 = torch.from_numpy(np.asarray(cam.R, np.float64))
-    t0 = torch.from_numpy(np.asarray(cam.t, np.float64))
-    iod = float(np.linalg.norm(lm_target[EYE_CORNERS[0]] - lm_target[EYE_CORNERS[1]]))
-    sigma = fit.config.landmark_sigma * max(iod, 1.0)
-    lm_w = np.ones(68)
-    lm_w[JAW] = fit.config.contour_weight
-    lm_w = torch.from_numpy(lm_w)
-    lm_t = torch.from_numpy(lm_target)
-    id_prior = fit.config.identity_prior if cfg.identity_prior is None else cfg.identity_prior
-    ex_prior = fit.config.expression_prior if cfg.expression_prior is None else cfg.expression_prior
-    bounded = model.expression_kind == "blendshape"
-    n_sh = (cfg.sh_order + 1) ** 2
-
-    w = torch.zeros(3, dtype=dtype, requires_grad=True)
-    dt = torch.zeros(3, dtype=dtype, requires_grad=True)
-    alpha = torch.tensor(fit.identity, dtype=dtype, requires_grad=True)
-    beta = torch.tensor(fit.expression, dtype=dtype, requires_grad=True)
-    raw_albedo = torch.ones((len(surf.used), 3), dtype=dtype)
-
-    def geometry():
-        R = _rotation(w) @ R0
-        t = t0 + dt
-        x = surf.mean + (surf.basis @ torch.cat([alpha, beta])).view(-1, 3)
-        x_cam = x @ R.T + t
-        return R, t, x, x_cam, _vertex_normals(x_cam, surf.triangles)
-
-    def visibility() -> torch.Tensor:
-        from datagen.mesh import MeshData
-        from relightify.reconstruct.unwrap import visible_points
-        from relightify.reconstruct.views import geometry_buffers
-
-        with torch.no_grad():
-            R, t, x, _, normals = geometry()
-            x_np = x.numpy()
-            camera = Camera(crop.K, R.numpy(), t.numpy(), crop.width, crop.height)
-            mesh = MeshData(x_np, surf.triangles.numpy(), surf.uv)
-            buffers = geometry_buffers(mesh, camera)
-            n_world = normals.numpy() @ R.numpy()  # camera -> model frame
-            seen = visible_points(buffers, camera, x_np, n_world, cfg.min_cos, cfg.depth_tolerance)
-        return torch.from_numpy(np.flatnonzero(seen))
-
-    def albedo():
-        return raw_albedo / raw_albedo.mean(0)
-
-    def terms(visible):
-        R, t, _, x_cam, normals = geometry()
-        photo = _sample(crop, _project(x_cam[visible], K_crop))
-        colour = albedo()[visible] * sh_radiance(normals[visible], light_full())
-        residual = photo - colour
-        photometric = (
-            torch.nn.functional.huber_loss(
-                residual, torch.zeros_like(residual), delta=cfg.huber_delta, reduction="mean"
-            )
-            / cfg.huber_delta**2
-        )
-        lm_x = surf.lm_mean + (surf.lm_basis @ torch.cat([alpha, beta])).view(-1, 3)
-        lm_px = _project(lm_x @ R.T + t, K_photo)
-        landmark = (lm_w * ((lm_px - lm_t) ** 2).sum(1)).sum() / sigma**2
-        prior = id_prior * (alpha**2).sum() + ex_prior * (beta**2).sum()
-        a = albedo()
-        smooth = ((a[surf.edges[:, 0]] - a[surf.edges[:, 1]]) ** 2).sum(1).mean()
-        sym = ((a[surf.mirror[:, 0]] - a[surf.mirror[:, 1]]) ** 2).sum(1).mean() if len(
-            surf.mirror) else torch.zeros((), dtype=dtype)  # fmt: skip
-        energy = (cfg.photometric_weight * photometric + cfg.landmark_weight * landmark + prior
-                  + cfg.albedo_smoothness * smooth + cfg.albedo_symmetry * sym)  # fmt: skip
-        rms = torch.sqrt((residual.detach() ** 2).mean())
-        return energy, float(rms)
-
-    light_free = torch.zeros((n_sh, 3), dtype=dtype)
-
-    def light_full():
-        if n_sh == 9:
-            return light_free
-        return torch.cat([light_free, torch.zeros((9 - n_sh, 3), dtype=dtype)])
-
-    priors = _AlbedoPriors(surf, cfg)
-    band = torch.tensor([SH_BAND_WEIGHTS[b] / math.pi for b in _SH_BAND[:n_sh]], dtype=dtype)
-
-    def solve_light_albedo(visible) -> None:
-        """Alternate the light (weighted least squares) and the albedo (a sparse linear solve
-        with its priors) for the current geometry, Huber by reweighting (module notes)."""
-        with torch.no_grad():
-            _, _, _, x_cam, normals = geometry()
-            photo = _sample(crop, _project(x_cam[visible], K_crop)).numpy()
-            basis = (sh_basis(normals[visible])[:, :n_sh] * band).numpy()
-            a = albedo().numpy().copy()
-            light = light_free.numpy().copy()
-            weight = np.ones_like(photo)
-            for round_ in range(cfg.light_rounds):
-                av = a[visible.numpy()]
-                for c in range(3):
-                    if round_ or light.any():
-                        wb = basis * (weight[:, c] * av[:, c] ** 2)[:, None]
-                        rhs = basis.T @ (weight[:, c] * av[:, c] * photo[:, c])
-                    else:  # first round: albedo 1
-                        wb, rhs = basis * weight[:, c : c + 1], basis.T @ photo[:, c]
-                    light[:, c] = np.linalg.solve(basis.T @ wb + 1e-9 * np.eye(n_sh), rhs)
-                shading = basis @ light
-                a = priors.solve(visible.numpy(), shading, photo, weight, a)
-                residual = a[visible.numpy()] * shading - photo
-                weight = np.minimum(1.0, cfg.huber_delta / np.maximum(np.abs(residual), 1e-12))
-            scale = a.mean(0)
-            raw_albedo.copy_(torch.from_numpy(a / scale).clamp_min(1e-3))
-            light_free.copy_(torch.from_numpy(light * scale))
+    lm_target = _landmark_target(fit, image, landmarks)
+    problem = _Photometric(model, fit, image, lm_target, cfg)
 
     # (1) light and albedo alone on the landmark fit, in closed form.
-    visible = visibility()
-    if len(visible) < 3 * n_sh:
+    visible = problem.visibility()
+    if len(visible) < 3 * problem.n_sh:
         raise RefineError(f"only {len(visible)} vertices of the face are visible in the photo")
-    solve_light_albedo(visible)
+    problem.solve_light_albedo(visible)
     visible_before = len(visible)
     with torch.no_grad():
-        _, rms_before = terms(visible)
+        _, rms_before = problem.terms(visible)
 
     # (2) pose and shape by Adam, light and albedo re-solved every appearance_every steps.
-    adam = _Adam([([w, dt], cfg.pose_lr), ([alpha, beta], cfg.shape_lr)])
-    losses: list[float] = []
-    for it in range(cfg.iterations):
-        if it and it % cfg.visibility_every == 0:
-            visible = visibility()
-        if it and it % cfg.appearance_every == 0:
-            solve_light_albedo(visible)
-        adam.zero_grad()
-        energy, _ = terms(visible)
-        energy.backward()
-        adam.step()
-        if bounded:
-            with torch.no_grad():
-                beta.clamp_(0.0, 1.0)
-        if it % 10 == 0:
-            losses.append(float(energy.detach()))
-    visible = visibility()
-    solve_light_albedo(visible)
+    losses = problem.adam_stage(visible)
+    visible = problem.visibility()
+    problem.solve_light_albedo(visible)
     with torch.no_grad():
-        _, rms_after = terms(visible)
-        R, t, *_ = geometry()
+        _, rms_after = problem.terms(visible)
+        R, t, *_ = problem.geometry()
 
     # (3) the landmark error as fit.py reports it, and the rejection rule.
-    R_np, t_np = R.numpy().copy(), t.numpy().copy()
-    refined_camera = Camera(np.asarray(cam.K, np.float64), R_np, t_np, cam.width, cam.height)
-    identity, expression = alpha.detach().numpy().copy(), beta.detach().numpy().copy()
-    fitted = refined_camera.project(
-        model.vertices(identity, expression)[fit.landmark_vertices].astype(np.float64)
-    )
-    errors = np.linalg.norm(fitted - lm_target, axis=1)
-    before = float(np.linalg.norm(fit.fitted_landmarks - lm_target, axis=1).mean())
-    after = float(errors.mean())
-    change = np.clip((np.trace(R_np @ np.asarray(cam.R, np.float64).T) - 1.0) / 2.0, -1.0, 1.0)
-    kept = after <= before + cfg.reject_tolerance_px
-    reason = "" if kept else (f"landmark error rose from {before:.3f} to {after:.3f} px "
-                              f"(tolerance {cfg.reject_tolerance_px} px)")  # fmt: skip
-    seconds = time.perf_counter() - t_start
-    stage = {"stage": "refine", "landmark_error_px": after, "seconds": seconds, "kept": kept}
-    yaw, pitch, roll = head_angles(R_np)
-    refined = replace(fit, identity=identity, expression=expression, camera=refined_camera,
-                      yaw=yaw, pitch=pitch, roll=roll, fitted_landmarks=fitted,
-                      landmark_error_px=after, landmark_error_iod=after / max(iod, 1e-9),
-                      stages=[*fit.stages, stage])  # fmt: skip
-    return Refinement(
-        fit=refined if kept else replace(fit, stages=[*fit.stages, stage]),
-        refined=refined,
-        kept=kept,
-        reason=reason,
-        landmark_error_px_before=before,
-        landmark_error_px_after=after,
-        photometric_rms_before=rms_before,
-        photometric_rms_after=rms_after,
-        visible_vertices_before=visible_before,
-        visible_vertices_after=len(visible),
-        sh=light_full().detach().numpy().copy(),
-        pose_change_deg=float(np.degrees(np.arccos(change))),
-        seconds=seconds,
-        loss=losses,
-        config=cfg,
-    )
+    return _refinement(model, fit, problem, R, t, lm_target, cfg, t_start, rms_before=rms_before,
+                       rms_after=rms_after, visible_before=visible_before,
+                       visible_after=len(visible), losses=losses)  # fmt: skip

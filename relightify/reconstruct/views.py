@@ -17,8 +17,17 @@ from datagen.mesh import MeshData
 from datagen.scene import mitsuba_mesh
 from mitsuba_backend import load_mitsuba
 from relightify.reconstruct.unwrap import bilinear
+from uvmaps.conventions import camera_encode, decode_normals, srgb_to_linear
 
-__all__ = ["HOLE_GREY", "geometry_buffers", "paint_holes", "textured_view", "turned_camera"]
+__all__ = [
+    "HOLE_GREY",
+    "geometry_buffers",
+    "paint_holes",
+    "relit_render",
+    "square_camera",
+    "textured_view",
+    "turned_camera",
+]
 
 HOLE_GREY = 0.03
 """Grey level of the see-through holes (:func:`paint_holes`) in views without a photo behind
@@ -84,3 +93,52 @@ def turned_camera(camera: Camera, centre: np.ndarray, yaw_deg: float) -> Camera:
     R, t, c = (np.asarray(v, np.float64) for v in (camera.R, camera.t, centre))
     return Camera(np.asarray(camera.K), R @ ry, R @ (c - ry @ c) + t, camera.width,
                   camera.height)  # fmt: skip
+
+
+def square_camera(camera, centre: np.ndarray, size: int, radius: float, margin: float = 1.1):
+    """A size x size camera at the fitted camera's orientation and distance, aimed at the
+    head's ``centre``, its field of view the cone that holds the sphere of ``radius`` (the
+    mesh's farthest vertex from the centre) with ``margin``: the head fills the frame at any
+    photo's distance (the photo's perspective is kept)."""
+    R = np.asarray(camera.R, np.float64)
+    eye = camera.centre
+    distance = float(np.linalg.norm(centre - eye))
+    new_eye = centre - R[2] * distance
+    half = np.arcsin(min(margin * radius / max(distance, 1e-9), 0.99))
+    fx = 0.5 * size / np.tan(half)
+    K = np.array([[fx, 0, size / 2], [0, fx, size / 2], [0, 0, 1]])
+    return Camera(K, R, -R @ new_eye, size, size)
+
+
+def relit_render(
+    mesh,
+    maps: dict,
+    camera,
+    envmap_name: str,
+    spp: int,
+    background: np.ndarray | None = None,
+    holes: float | None = None,
+) -> np.ndarray:
+    """Mitsuba's render of the reflectance maps under a shipped map (normalised to mean
+    radiance 1, as the dataset's maps are) from ``camera``, camera-encoded as the texture is:
+    (H, W, 3) in [0, 1]; with ``background`` (an (H, W, 3) image in [0, 1]), the face is
+    composited over it instead of over the environment. The holes through the face (eye
+    sockets, mouth, nostrils) show what is behind, or with ``holes`` that grey level
+    (:func:`paint_holes`)."""
+    from datagen.camera import render_camera
+    from datagen.uv_bake import SkinMaps
+    from envmaps import DEFAULT_FOLDER, normalise_exposure, read_envmap
+
+    skin = SkinMaps(
+        srgb_to_linear(maps["diffuse_albedo"]).astype(np.float32),
+        maps["specular_albedo"].astype(np.float32),
+        decode_normals(maps["normals"]).astype(np.float32),
+    )
+    env = normalise_exposure(read_envmap(DEFAULT_FOLDER / f"{envmap_name}.exr"))
+    render = render_camera(mesh, skin, env, camera, spp=spp)
+    image = camera_encode(render.image)
+    if background is not None:
+        image = np.where(render.covered[..., None], image, background)
+    if holes is None:
+        return image
+    return paint_holes(image, render.covered, holes)
