@@ -35,7 +35,7 @@ def _cpu_ticks() -> list[int] | None:
 
 
 def main() -> None:
-    from relightify.data import dataset_sha256, manifest_sha256
+    from relightify.data import dataset_meta, dataset_sha256, manifest_sha256
     from relightify.train import resolve
     from relightify.training.diffusion import DiffusionStage, DiffusionTrainConfig
     from relightify.training.latent_cache import latents_file
@@ -56,10 +56,10 @@ def main() -> None:
     args = ap.parse_args()
     ae_file = args.autoencoders / "autoencoders.safetensors"
     if not latents_file(ae_file).is_file():
-        ap.error(f"{latents_file(ae_file)}: missing (made by the autoencoder stage since the "
-                 "latent cache; train that stage again)")  # fmt: skip
+        ap.error(f"{latents_file(ae_file)}: missing (the autoencoder stage writes it beside "
+                 "its checkpoint; train that stage again)")  # fmt: skip
     rt = Runtime.start("cpu", "auto", args.threads)
-    hashes = (manifest_sha256(args.data), dataset_sha256(args.data))
+    dataset = dataset_meta(manifest_sha256(args.data), dataset_sha256(args.data))
     with tempfile.TemporaryDirectory() as tmp:
         bare = Path(tmp) / "autoencoders.safetensors"
         shutil.copyfile(ae_file, bare)
@@ -73,7 +73,7 @@ def main() -> None:
                 data=args.data, autoencoders=path, out=Path(tmp) / "o", preset=args.preset,
                 threads=args.threads, mirror_augment=args.mirror_augment))  # fmt: skip
             t0 = time.perf_counter()
-            stage = DiffusionStage(cfg, rt, *hashes)
+            stage = DiffusionStage(cfg, rt, dataset)
             took = time.perf_counter() - t0
             if stage.latents_from != ("encoded" if path == bare else "autoencoder stage"):
                 raise SystemExit(f"{name}: the stage's latents came from {stage.latents_from}")

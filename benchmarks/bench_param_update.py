@@ -7,7 +7,7 @@ identical copies with identical synthetic gradients, alternating, ``--reps`` rou
 foreach. The final weights and EMA weights of the two copies are compared bit for bit. Then,
 for scale, the median wall time of a whole training step of each stage
 (``benchmarks/bench_train.py``'s measure) with the current code (the loops), so that the
-update's share of a step is visible. The training stages keep the loops (README, "Training").
+update's share of a step is visible. The training stages keep the loops (docs/training.md).
 
     python benchmarks/bench_param_update.py --threads 2
 """

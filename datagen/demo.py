@@ -8,9 +8,8 @@ checked before anything is written, and every file is written atomically.
 
 from __future__ import annotations
 
-import json
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -20,10 +19,10 @@ from datagen.uv_bake import BakeSettings, render_uv
 from datagen.uv_raster import rasterize_uv
 from envmaps.io import EnvmapError, list_envmaps, read_envmap
 from envmaps.latlong import normalise_exposure
-from uvmaps.cli import cli_main
+from uvmaps.cli import cli_main, config_fields, write_record
 from uvmaps.conventions import camera_encode, linear_to_srgb
 from uvmaps.figures import image_grid
-from uvmaps.image_io import atomic_path, write_exr, write_png
+from uvmaps.image_io import write_exr, write_png
 
 __all__ = ["DemoConfig", "main"]
 
@@ -39,9 +38,13 @@ class DemoConfig:
     res: int = 256
     """UV size (square)."""
     spp: int = 64
+    """Path-traced samples per texel."""
     max_depth: int = 4
+    """Longest light path, as Mitsuba's ``max_depth`` counts it."""
     rotation_deg: float = 0.0
+    """Rotation of the environment map about the vertical axis, in degrees."""
     seed: int = 0
+    """Seed of the face and of the renderer's samples."""
 
 
 def run(cfg: DemoConfig) -> dict:
@@ -75,13 +78,12 @@ def run(cfg: DemoConfig) -> dict:
     }
     image_grid(out / "contact_sheet.png", [panels], panel_size=(3.0, 3.3))
     summary = {
-        "config": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()},
+        "config": config_fields(cfg),
         "envmap": str(env_path),
         "bake_seconds": round(seconds, 3),
         "face_texels": int(raster.face_mask.sum()),
     }
-    with atomic_path(out / "config.json") as tmp:
-        tmp.write_text(json.dumps(summary, indent=2))
+    write_record(out / "config.json", summary)
     return summary
 
 

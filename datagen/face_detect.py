@@ -26,6 +26,7 @@ import importlib.util
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
+from types import ModuleType
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -97,6 +98,15 @@ def recognition_model_path() -> Path:
     return model_path("dlib_face_recognition_resnet_model_v1.dat")
 
 
+def _import_dlib() -> ModuleType:
+    """The dlib module, or a ``LandmarkError`` saying how to install it."""
+    try:
+        import dlib
+    except ImportError as err:
+        raise LandmarkError("install the 'faces' extra: pip install dlib-bin") from err
+    return dlib
+
+
 def _check_image(image: np.ndarray) -> np.ndarray:
     image = np.asarray(image)
     if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
@@ -123,10 +133,7 @@ class DlibDetector:
 
     def _load(self):
         if self._models is None:
-            try:
-                import dlib
-            except ImportError as err:
-                raise LandmarkError("install the 'faces' extra: pip install dlib-bin") from err
+            dlib = _import_dlib()
             path = self.predictor_path or shape_predictor_path()
             self._models = (dlib.get_frontal_face_detector(), dlib.shape_predictor(str(path)))
         return self._models
@@ -192,10 +199,7 @@ class FaceEmbedder:
 
     def _load(self):
         if self._net is None:
-            try:
-                import dlib
-            except ImportError as err:
-                raise LandmarkError("install the 'faces' extra: pip install dlib-bin") from err
+            dlib = _import_dlib()
             path = self.model_path or recognition_model_path()
             self._net = dlib.face_recognition_model_v1(str(path))
         return self._net

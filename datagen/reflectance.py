@@ -14,7 +14,7 @@ stubble, freckles, age ...) and builds:
   wrinkles (forehead lines, crow's feet, nasolabial folds) and moles by central differences.
 
 Everything is vectorised over texels (loops only over a few wrinkles or polyline segments).
-The same layout, resolution and seed give identical bytes. See ``datagen/REFLECTANCE.md``.
+The same layout, resolution and seed give identical bytes. See ``docs/faces.md``.
 """
 
 from __future__ import annotations

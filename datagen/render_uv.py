@@ -5,7 +5,7 @@ space under ``--per-subject`` environment maps, each with a random rotation abou
 random exposure factor (``T`` is the radiance under the scaled map). Skin-tone augmentation by
 histogram matching is applied to a subject's ``Ad`` with probability ``--augment-skin``.
 
-Layout of ``--out`` (see README, "Dataset format"):
+Layout of ``--out`` (see docs/dataset_format.md):
 
     config.json                 the resolved config (written first; resuming checks it)
     samples/<id>/               texture.exr, diffuse_albedo.exr, specular_albedo.exr,

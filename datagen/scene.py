@@ -24,7 +24,7 @@ adapter around it applies the tangent-space normals; note that Mitsuba 3.9's ada
 multiplies by the bump-terminator shadowing of Conty Estevez et al., "A Microfacet-Based
 Shadowing Function to Solve the Bump Terminator Problem" (Ray Tracing Gems, 2019), which dims
 light arriving at grazing angles to the geometric surface when the shading normal is tilted
-(it matches that formula; measured: README, "The UV-space renderer"; ``tests/test_uv_bake.py``
+(it matches that formula; measured: docs/renderer.md; ``tests/test_uv_bake.py``
 relies on it).
 
 Roughness: GGX alpha = 0.35 by default. Weyrich et al., "Analysis of human faces using a

@@ -1,6 +1,6 @@
 """A biophysical two-layer skin model, its colour under D65, a (melanin, haemoglobin) LUT, and ITA.
 
-The model (equations, constants and references in ``datagen/REFLECTANCE.md``):
+The model (equations, constants and references in ``docs/faces.md``):
 
 * **Epidermis** (thickness ``epidermis_cm``): melanosome volume fraction ``melanin`` in [0, 0.5]
   with a eumelanin/pheomelanin mix, the rest a melanin-free baseline tissue::
@@ -391,7 +391,7 @@ class SkinLUT:
 
     Grid node i of an axis with maximum x_max sits at x_max (i / (N - 1))^2: denser at low
     fractions, where the colour changes fastest (the bilinear error on this grid and on a
-    uniform one, measured: ``datagen/REFLECTANCE.md``, "The LUT").
+    uniform one, measured: ``docs/faces.md``, "The LUT").
     """
 
     rgb: np.ndarray

@@ -24,8 +24,8 @@ way before rendering. Here (:func:`match_skin_tone`):
    only (the base is low-passed over skin texels, weighted by 1 - hair, and the distributions
    are those of texels under half hair), and the hair's share of each texel is composited
    back in linear sRGB: ``out = (1 - hair) * re-toned + hair * original``. Without this, a
-   brow re-toned from dark to light skin became the lighter tone plus its (now grey) detail:
-   grey-blue brows and stubble instead of dark-brown hair.
+   brow re-toned from dark to light skin would become the lighter tone plus its detail, gone
+   grey: grey-blue brows and stubble instead of dark-brown hair.
 
 The target is either another albedo map with its own mask (:class:`ToneReference`) or a
 biophysical skin tone (melanin, haemoglobin) from :mod:`datagen.skin_spectral`, which

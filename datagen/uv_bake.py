@@ -8,9 +8,9 @@ that comes back along it. The result equals what an unoccluded camera looking al
 direction would record at that point.
 
 Lanes are laid out sample-major (all texels for sample 1, then sample 2, ...), which keeps
-neighbouring lanes coherent (texel-major is slower; measured: README, "The UV-space
-renderer"); the per-texel sums are taken in a fixed order, so that the same seed gives the same
-bytes (an atomic scatter-add would not).
+neighbouring lanes coherent (texel-major is slower; measured: docs/renderer.md);
+the per-texel sums are taken in a fixed order, so that the same seed gives the same bytes
+(an atomic scatter-add would not).
 
 View directions: ``"normal"`` (each texel seen head-on, along its interpolated normal; the
 default) or ``"camera"`` (towards ``camera_position``; texels facing away get zero).

@@ -7,31 +7,9 @@ radiance, row 0 up, the centre column in front of the face (+Z); see :mod:`envma
 
 from pathlib import Path
 
-from envmaps.io import (
-    ENVMAP_SUFFIXES,
-    EnvmapError,
-    list_envmaps,
-    read_envmap,
-    read_hdr,
-    validate_envmap,
-    write_envmap,
-    write_hdr,
-)
-from envmaps.latlong import (
-    direction_from_angles,
-    direction_to_pixel,
-    direction_to_uv,
-    directions,
-    irradiance,
-    mean_radiance,
-    normalise_exposure,
-    rotate_envmap,
-    sample_exposure,
-    sample_rotation,
-    solid_angles,
-    splat_disc,
-    to_mitsuba_rows,
-)
+from envmaps import io, latlong
+from envmaps.io import *  # noqa: F403 (the package's names are io's and latlong's __all__)
+from envmaps.latlong import *  # noqa: F403
 from uvmaps.conventions import luminance
 
 DEFAULT_FOLDER = Path(__file__).resolve().parent
@@ -53,28 +31,9 @@ def envmap_family(name: str) -> str:
 
 __all__ = [
     "DEFAULT_FOLDER",
-    "ENVMAP_SUFFIXES",
     "FAMILIES",
-    "EnvmapError",
-    "direction_from_angles",
-    "direction_to_pixel",
-    "direction_to_uv",
-    "directions",
     "envmap_family",
-    "irradiance",
-    "list_envmaps",
     "luminance",
-    "mean_radiance",
-    "normalise_exposure",
-    "read_envmap",
-    "read_hdr",
-    "rotate_envmap",
-    "sample_exposure",
-    "sample_rotation",
-    "solid_angles",
-    "splat_disc",
-    "to_mitsuba_rows",
-    "validate_envmap",
-    "write_envmap",
-    "write_hdr",
+    *io.__all__,
+    *latlong.__all__,
 ]

@@ -1,8 +1,8 @@
-"""``python -m evaluation.ablation``: what a sampler's paste and draw choices are worth (issue 12,
-item 2), on the protocol's inputs (``evaluation/PROTOCOL.md``), beside the classical methods.
+"""``python -m evaluation.ablation``: what a sampler's paste and draw choices are worth, on the
+protocol's inputs (``docs/protocol.md``), beside the classical methods.
 
 Each test sample's partial textures (all yaws in one batch) are completed ``--draws`` (K) times
-by the sampler (``--methods``; MCG+DDIM by default, the default sampler when it was measured)
+by the sampler (``--methods``; MCG+DDIM by default)
 with ``paste_known=False``, so that the decoded draws are cached once
 (``results/cache/.../ablation-*``) and every variant is made from the same draws:
 

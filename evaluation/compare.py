@@ -1,7 +1,7 @@
 """``python -m evaluation.compare``: is run B better than run A, or is it one draw's luck?
 
-    python -m evaluation.compare --a results/resample/test/jumps4 --b results/lights/test \
-        --out results/compare/lights_test
+    python -m evaluation.compare --a experiments/mcg_ddim_resampling/test/jumps4 \
+        --b experiments/lighting_variety/test --out experiments/lighting_variety/compare_test
     python -m evaluation.compare --a RUN_SEED0 RUN_SEED1 --b OTHER_SEED0 OTHER_SEED1 ...
 
 A run is an evaluation folder: a ``metrics.csv`` of ``evaluation.multipie_table`` or

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from relightify.reconstruct.outputs import sh_basis
+from relightify.spherical_harmonics import fit_sh_lstsq, fit_sh_ridge, sh_basis
 from uvmaps.conventions import (
     MAP_CHANNELS,
     encode_normals,
@@ -56,10 +56,9 @@ __all__ = [
 
 CLASSICAL = ("mean", "mirror", "biharmonic", "mean_sh")
 MEAN_SH_RIDGE = 0.01
-"""``mean_sh``'s ridge weight on SH bands 1-2, per observed texel: the best val hidden-texture
-PSNR of the weights 0-100 on the 8 val samples of ``results/resample/val/jumps4``, every yaw
-pooled (``results/issue12/oracle_ceiling.md``; without a ridge the fit extrapolates wildly to
-the normals a view does not see: 9.8 dB against 15.4 at 0.01 there)."""
+"""``mean_sh``'s ridge weight on SH bands 1-2, per observed texel: it keeps the fit from
+extrapolating to the normals a view does not see; chosen on the val split's hidden texture
+among the weights 0-100 (``experiments/hidden_texture_face_or_light/oracle_ceiling.md``)."""
 SAMPLERS = ("score_sde", "repaint", "mcg", "mcg_ddim")
 
 
@@ -167,7 +166,7 @@ def sh_shading_fit(
     basis = sh_basis(normals.astype(np.float64))
     a = basis[known]
     penalty = np.diag([0.0] + [ridge * len(a)] * 8)
-    return np.maximum(basis @ np.linalg.solve(a.T @ a + penalty, a.T @ ratio), 0.0)
+    return np.maximum(basis @ fit_sh_ridge(a, ratio, penalty), 0.0)
 
 
 def _mean_sh(batch: Batch, context: Context) -> np.ndarray:
@@ -321,7 +320,7 @@ def delight(partial: np.ndarray, known: np.ndarray, normals: np.ndarray, face_ma
     if obs.sum() < 9:
         return mean_albedo.copy()
     basis = sh_basis(normals)
-    coef, *_ = np.linalg.lstsq(basis[obs], linear[obs], rcond=None)
+    coef = fit_sh_lstsq(basis[obs], linear[obs])
     shading = np.maximum(basis @ coef, 1e-3)
     albedo = linear / shading
     target = srgb_to_linear(mean_albedo)[obs].mean(0)

@@ -1,6 +1,6 @@
 """``python -m evaluation.multipie_table``: texture completion by yaw (the paper's Table 1).
 
-On the synthetic yaw protocol (``evaluation/PROTOCOL.md``): test-split faces photographed at
+On the synthetic yaw protocol (``docs/protocol.md``): test-split faces photographed at
 yaw 0, +-30, +-60 and +-90 degrees, unwrapped to UV, completed by every method on the same
 inputs and seeds, and scored over the face region of the layout against the multi-view truth
 (and the dataset's normal-view texture). Writes ``OUT/metrics.csv`` (one row per sample,

@@ -1,6 +1,6 @@
-"""``python -m evaluation.prior_checks``: two checks of a checkpoint's prior (issue 12, 1c, 1d).
+"""``python -m evaluation.prior_checks``: two checks of a checkpoint's prior.
 
-**Spread** (1c): ``--prior-samples`` (64) unconditional samples of the prior
+**Spread**: ``--prior-samples`` (64) unconditional samples of the prior
 (``relightify.complete.sample_prior``, DDIM by default). For every sample and every dataset
 sample, the mean colour over the layout's face region of the texture T and of the diffuse
 albedo Ad (model space: both sRGB-encoded); the spread is the standard deviation of those
@@ -9,7 +9,7 @@ data's (train and test splits). Criterion: the ratio of the channel-mean spreads
 [0.8, 1.2]. The face region is the texel-wise majority of the train split's face masks (the
 layout's mask: every sample of a rendered dataset has the same one).
 
-**Seam** (1d): each test sample's texture observed on one side of the face only: the face
+**Seam**: each test sample's texture observed on one side of the face only: the face
 texels with u < 0.5 + ``--margin`` (u = (column + 0.5) / W; the layout is mirror-symmetric
 about u = 0.5, so this is one half of the face and a strip of the other, as a three-quarter
 view sees it), completed with ``relightify.complete.DEFAULT_ALGORITHM`` (observed texels pasted
@@ -56,9 +56,9 @@ __all__ = [
 ]
 
 SPREAD_RANGE = (0.8, 1.2)
-"""Issue 12, 1c: the prior's spread within 20% of the data's."""
+"""The spread check's criterion: the prior's spread within 20% of the data's."""
 SEAM_LIMIT = 1.5
-"""Issue 12, 1d: the completion's step at most 1.5 times the truth's."""
+"""The seam check's criterion: the completion's step at most 1.5 times the truth's."""
 SPREAD_MAPS = ("texture", "diffuse_albedo")
 
 

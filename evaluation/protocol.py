@@ -1,4 +1,4 @@
-"""The synthetic yaw protocol (a Multi-PIE-like Table 1 on held-out faces): see PROTOCOL.md.
+"""The synthetic yaw protocol (a Multi-PIE-like Table 1 on held-out faces): see docs/protocol.md.
 
 For each chosen test sample of a dataset (its subject's geometry and reflectance maps, its
 environment map, rotation and exposure, all read from the dataset folder), the lit face is
@@ -79,7 +79,7 @@ class ProtocolConfig:
 
     def key(self) -> str:
         """A hash of the settings; ``fitted`` enters only when set, so that the true-geometry
-        inputs cached before it existed keep their key."""
+        inputs keep the key they are cached under without it."""
         settings = asdict(self)
         if not self.fitted:
             del settings["fitted"]

@@ -74,7 +74,7 @@ class EvalConfig:
     first ``--samples``; in the order given (it sets each sample's seed)."""
     exclude_train_of: tuple[Path, ...] = ()
     """Datasets whose train-split subjects are skipped (by subject name: datasets made with the
-    same seed share their faces), e.g. the dataset an older checkpoint was trained on, so that
+    same seed share their faces), e.g. the dataset another checkpoint was trained on, so that
     two checkpoints are compared on subjects neither has seen."""
     methods: tuple[str, ...] = M.CLASSICAL + M.SAMPLERS
     """Methods to run (classical baselines and the model's samplers)."""
@@ -82,7 +82,7 @@ class EvalConfig:
     """RePaint's levels (jump length and count 10 x 10: 910 model calls at 100 levels)."""
     seamless: bool = True
     """Samplers: put the observed texels back with ``seamless_paste`` (no colour step at the
-    mask edge); --no-seamless: a plain paste, as before."""
+    mask edge); --no-seamless: a plain paste (``paste_observed``)."""
     posterior_samples: int = 1
     """Samplers: draws per input whose per-texel mean is scored (the posterior mean, the
     least-squares estimate); 1: a single draw, as the paper."""
@@ -149,7 +149,7 @@ class Row:
     seconds: float  # per completion: the batch's sampling time over its size
 
 
-_FIRST_PARAMS = {
+_UNKEYED_PARAMS = {
     "score_sde": {"num_steps": None},
     "repaint": {"num_steps": None, "jump_length": 10, "jump_n_sample": 10},
     "mcg": {"num_steps": None, "step_size": 0.5, "norm": "l2", "reflectance_step": 1.0},
@@ -163,22 +163,44 @@ _FIRST_PARAMS = {
         "jump_length": 10,
     },
 }
-"""Each sampler's resolved ``Params`` in the evaluation before they entered the cache key. A
-field added since enters with the value that reproduces the earlier sampler exactly
-(``reflectance_step`` 1.0: the step not scaled; ``jump_n_sample`` 1: no resampling), so those
-completions stay valid."""
-_FIRST_QUICK_STEPS = {"score_sde": 20, "repaint": 10, "mcg": 20, "mcg_ddim": 10}
+"""Per sampler, the resolved ``Params`` that its completions' cache key leaves out
+(``_unkeyed_params``, ``Evaluation._method_key``): the key names a sampler's Params only where
+they differ from these, so that completions cached with exactly these keep their folder names
+and a user's cache stays valid. Fixed values (``reflectance_step`` 1.0: the step not scaled;
+``jump_n_sample`` 1: no resampling), not the defaults: a changed default gets its own folder."""
+_UNKEYED_QUICK_STEPS = {"score_sde": 20, "repaint": 10, "mcg": 20, "mcg_ddim": 10}
 
 
-def _first_params(method: str, quick: bool, repaint_levels: int) -> dict:
-    params = dict(_FIRST_PARAMS[method])
+_UNKEYED_PASTE = {"seamless": False, "posterior_samples": 1}
+"""The completion settings a sampler's cache key leaves out: a plain paste of one draw."""
+
+
+def _unkeyed_params(method: str, quick: bool, repaint_levels: int) -> dict:
+    """``_UNKEYED_PARAMS`` of ``method`` for a run's --quick and --repaint-levels."""
+    params = dict(_UNKEYED_PARAMS[method])
     if quick:
-        params["num_steps"] = _FIRST_QUICK_STEPS[method]
+        params["num_steps"] = _UNKEYED_QUICK_STEPS[method]
         if method == "repaint":
             params.update(jump_length=3, jump_n_sample=2)
     elif method == "repaint":
         params["num_steps"] = repaint_levels
     return params
+
+
+def _train_mean_maps(data: Path, res: int) -> np.ndarray:
+    """The per-texel mean of the train split's maps of dataset ``data`` at ``res`` px, (res,
+    res, 10) float32 in model space (``from_network``): the "train mean maps" baseline."""
+    import torch
+
+    from relightify.data import PackedSplit
+
+    train = PackedSplit(data, "train", res)
+    mean = torch.zeros(10, res, res)
+    step = 64
+    for start in range(0, len(train), step):
+        maps, _ = train.batch(range(start, min(start + step, len(train))))
+        mean += from_network(maps).sum(0)
+    return (mean / len(train)).permute(1, 2, 0).numpy().astype(np.float32)
 
 
 def _key(value) -> str:
@@ -199,7 +221,6 @@ class Evaluation:
     def __init__(self, cfg: EvalConfig) -> None:
         import torch
 
-        from relightify.data import PackedSplit
         from relightify.model import DEFAULT_CHECKPOINT, LatentModel
 
         torch.set_num_threads(max(1, cfg.threads))
@@ -220,13 +241,7 @@ class Evaluation:
         self.model = LatentModel.from_checkpoint(checkpoint) if needs_model else None
         res = self.model.res if self.model is not None else 64
         self.protocol = ProtocolConfig(**{**asdict(cfg.protocol()), "res": res})
-        train = PackedSplit(cfg.data, "train", res)
-        mean = torch.zeros(10, res, res)
-        step = 64
-        for start in range(0, len(train), step):
-            maps, _ = train.batch(range(start, min(start + step, len(train))))
-            mean += from_network(maps).sum(0)
-        mean_maps = (mean / len(train)).permute(1, 2, 0).numpy().astype(np.float32)
+        mean_maps = _train_mean_maps(cfg.data, res)
         from datagen.face_model import FaceModel
 
         layout = FaceModel.default().face_mask_texture(res)
@@ -262,19 +277,19 @@ class Evaluation:
         self.method_dirs = {m: root / f"{m}-{_key(self._method_key(m, ckpt))}" for m in cfg.methods}
 
     def _method_key(self, method: str, ckpt: str | None) -> list:
-        """Everything that changes a method's completions. What was added to the key later
-        (seamless paste, posterior samples, the sampler's resolved ``Params``) enters only when
-        it differs from the first version's (a plain single-draw paste, ``_FIRST_PARAMS``), so
-        that the completions cached then stay valid and a changed default never reuses them."""
+        """Everything that changes a method's completions. A sampler's paste and draws and its
+        resolved ``Params`` enter only where they differ from ``_UNKEYED_PASTE`` and
+        ``_UNKEYED_PARAMS``, so that the folders cached without them stay valid; any other
+        setting, a changed default included, never reuses them."""
         cfg = self.cfg
         key = [method, ckpt, cfg.quick, cfg.repaint_levels, cfg.seed, cfg.data]
         if method in M.SAMPLERS:
             extra = {"seamless": cfg.seamless, "posterior_samples": cfg.posterior_samples}
-            if extra != {"seamless": False, "posterior_samples": 1}:
+            if extra != _UNKEYED_PASTE:
                 key.append(extra)
             params = asdict(M.sampler_params(method, cfg.quick, cfg.repaint_levels,
                                              self.context.sampler_overrides))  # fmt: skip
-            if params != _first_params(method, cfg.quick, cfg.repaint_levels):
+            if params != _unkeyed_params(method, cfg.quick, cfg.repaint_levels):
                 key.append({"params": params})
         return key
 
@@ -354,8 +369,7 @@ def config_of_run(folder: Path) -> EvalConfig:
 def read_cached(path: Path, seed: int) -> dict[str, np.ndarray] | None:
     """The arrays of a cached completion file made with ``seed``; None when there is none, or
     when it was made with another seed (the sample sat at another position of an earlier run's
-    ``--ids``; it is then made again). Files written before the seed was recorded carry none
-    and are taken as they are."""
+    ``--ids``; it is then made again). A file without a recorded seed is taken as it is."""
     if not path.is_file():
         return None
     with np.load(path, allow_pickle=False) as z:
@@ -385,7 +399,7 @@ def batch_of(inputs: ProtocolInputs) -> M.Batch:
 def score(inputs: ProtocolInputs, yaw: int, method: str, maps: np.ndarray, calls: float,
           seconds: float) -> Row:  # fmt: skip
     """One metrics row: ``maps`` (res, res, 10) in model space, completed from the ``yaw``
-    view of ``inputs``, scored over the face region (``evaluation/PROTOCOL.md``)."""
+    view of ``inputs``, scored over the face region (``docs/protocol.md``)."""
     face = inputs.face_mask
     known = inputs.known[yaw] & face
     hidden = inputs.hidden(yaw)

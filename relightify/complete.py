@@ -35,11 +35,11 @@ __all__ = ["DEFAULT_ALGORITHM", "RECOMMENDED", "Completion", "complete", "defaul
            "sample_prior"]  # fmt: skip
 
 DEFAULT_ALGORITHM = "mcg_ddim"
-"""The completion algorithm by default, chosen on the held-out test tables (README,
-"Evaluation" and "Sampler-side ablation": its hidden texture against RePaint's, its cost, and
-how little its draws vary; RePaint's diffuse albedo is higher on average but varies widely
-from draw to draw, and its hidden texture is 2.7 dB lower at ±90 degrees;
-``--algorithm repaint`` for it)."""
+"""The completion algorithm by default, chosen on the held-out test tables
+(docs/evaluation.md and experiments/seamless_paste/: its hidden texture against RePaint's, its
+cost, and how little its draws vary; RePaint's diffuse albedo is higher on average but varies widely
+from draw to draw, and its hidden texture is lower at ±90 degrees; ``--algorithm repaint`` for
+it)."""
 
 RECOMMENDED: dict[str, dict] = {
     "repaint": {"num_steps": 100},
@@ -50,11 +50,11 @@ visits 100 of the 1,000 levels (910 model calls with its 10 x 10 jumps, the sett
 evaluation measured) instead of all of them (9,640 calls); MCG+DDIM takes twice its step on
 the reflectance channels (``reflectance_step`` 2 of 0, 1, 2, 4 and 8, chosen on 8 val samples
 of ``data/compact`` by the mean margin of the three reflectance maps over the train mean maps,
-then measured on the test split: README, "Sampler-side ablation"; ``results/reflectance_step/``)
+then measured on the test split: experiments/seamless_paste/; ``experiments/reflectance_step/``)
 and resamples RePaint-style on its DDIM levels, 10 levels back 3 more times at every 10th
 (``jump_n_sample`` 4 of 1, 2 and 4: 770 model calls instead of 200; chosen on the same val
 samples by the same rule, the cost bounded by ``relightify.reconstruct``'s 60 s per photo;
-``results/resample/``). The sampler modules keep Eq. 9 as written, unresampled."""
+``experiments/mcg_ddim_resampling/``). The sampler modules keep Eq. 9 as written, unresampled."""
 
 
 @dataclass
@@ -119,6 +119,31 @@ def _run(model, name: str, params, constraint, batch: int, seed: int, device, ca
     return decoded, z0, counter.calls, seconds, residuals, step_seconds
 
 
+def _paste_back(
+    model,
+    decoded: torch.Tensor,
+    maps: torch.Tensor,
+    observed: Mapping[str, torch.Tensor],
+    layout: torch.Tensor | None,
+    samples: int,
+    seamless: bool,
+) -> torch.Tensor:
+    """``complete``'s paste: the observed texels of ``maps`` (B, 10, res, res) put back into
+    ``decoded`` (B * samples, ...: each input's completions in a row), with ``seamless_paste``
+    inside ``layout`` or by plain replacement (``paste_observed``)."""
+    partial = maps.repeat_interleave(samples, 0) if samples > 1 else maps
+    known = {
+        k: (v.repeat_interleave(samples, 0) if samples > 1 and v.shape[0] > 1 else v)
+        for k, v in observed.items()
+    }
+    if not seamless:
+        return paste_observed(decoded, partial.to(decoded), known, model.map_channels)
+    region = layout
+    if region is not None and samples > 1 and region.shape[0] > 1:
+        region = region.repeat_interleave(samples, 0)
+    return seamless_paste(decoded, partial.to(decoded), known, model.map_channels, region)
+
+
 def complete(
     model,
     maps: torch.Tensor,
@@ -143,8 +168,8 @@ def complete(
     ``default_params(algorithm)``); samples: completions per input, each from its own start
     noise; seed: of the start noise and every step's noise; paste_known: put the observed texels
     back into the decoded maps; seamless: do it with ``seamless_paste`` (the completion's level
-    matched to the observed texels around each hole, no colour step at the mask edge; README,
-    "Seamless paste") instead of a plain replacement; callback: gets every step's report."""
+    matched to the observed texels around each hole, no colour step at the mask edge;
+    docs/samplers.md) instead of a plain replacement; callback: gets every step's report."""
     if samples < 1:
         raise ValueError(f"samples must be at least 1, got {samples}")
     params = params if params is not None else default_params(algorithm)
@@ -163,19 +188,7 @@ def complete(
         model, algorithm, params, constraint, batch, seed, device, callback
     )
     if paste_known:
-        partial = maps.repeat_interleave(samples, 0) if samples > 1 else maps
-        known = {
-            k: (v.repeat_interleave(samples, 0) if samples > 1 and v.shape[0] > 1 else v)
-            for k, v in observed.items()
-        }
-        if seamless:
-            region = layout
-            if region is not None and samples > 1 and region.shape[0] > 1:
-                region = region.repeat_interleave(samples, 0)
-            decoded = seamless_paste(decoded, partial.to(decoded), known, model.map_channels,
-                                     region)  # fmt: skip
-        else:
-            decoded = paste_observed(decoded, partial.to(decoded), known, model.map_channels)
+        decoded = _paste_back(model, decoded, maps, observed, layout, samples, seamless)
     return Completion(
         decoded,
         z0,

@@ -90,7 +90,8 @@ def dataset_meta(manifest_sha256: str, dataset_sha256: str | None = None) -> dic
 def dataset_mismatch(meta: dict, dataset: dict[str, str]) -> str | None:
     """Why the checkpoint metadata ``meta`` was not made from ``dataset`` (``dataset_meta``), or
     None. The content hash decides when both have one (a dataset merged again at another commit
-    is the same dataset); checkpoints from before it existed are judged by the manifest's bytes."""
+    is the same dataset); a checkpoint without one (the shipped checkpoints) is judged by the
+    manifest's bytes."""
     key = "dataset_sha256" if meta.get("dataset_sha256") and dataset.get("dataset_sha256") else (
         "manifest_sha256"
     )  # fmt: skip

@@ -14,7 +14,7 @@ guess of eps, and F then learns v = sqrt(a_t) eps - sqrt(1 - a_t) z_0 (Salimans 
 "Progressive Distillation", Sec. 4 and App. D; the c_skip / c_out preconditioning of Karras et
 al. 2022, "EDM", Sec. 5). The training loss stays DDPM's eps MSE; near t = T, where eps is
 almost z_t itself, the network no longer has to reproduce its input to three digits (plain
-"eps" against "eps_skip", measured: README, "Training the latent diffusion model").
+"eps" against "eps_skip", measured: docs/training.md).
 
 Each autoencoder's latent is its posterior mean times its own scale factor, 1 / std of that
 autoencoder's posterior means over the training split (LDM's ``scale_by_std``, taken over the
@@ -61,8 +61,8 @@ DEFAULT_CHECKPOINT = (
 )
 """The checkpoint every command loads unless told otherwise: ``compact_long`` (the compact
 preset's autoencoders and a 6,000-step diffusion stage): ahead of the 60-minute preset's
-``checkpoints/compact_default`` on the test protocol's hidden texture at every yaw and on its
-one-draw reflectance (README, "A longer diffusion stage")."""
+``checkpoints/compact_60min`` on the test protocol's hidden texture at every yaw and on its
+one-draw reflectance (docs/training.md)."""
 AUTOENCODERS_FORMAT = "relightify-autoencoders"
 MODEL_FORMAT = "relightify-latent-model"
 FORMAT_VERSION = 1

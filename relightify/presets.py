@@ -8,7 +8,7 @@ attention at 32, 16 and 8 px, 2 res blocks, 32 channels per head), linear betas
 0.0015-0.0195 over T = 1000 (LDM's ``configs/latent-diffusion/celebahq-ldm-vq-4.yaml``).
 
 ``compact`` keeps the structure and shrinks every size so that both stages train on two CPU
-cores in under an hour (README, "Training"): maps area-downsampled from the dataset's 128 to
+cores in under an hour (docs/training.md): maps area-downsampled from the dataset's 128 to
 64 px, f = 4 (16 x 16 x 12 latents), no attention in the autoencoders' middle block.
 """
 
@@ -128,8 +128,8 @@ PRESETS: dict[str, Preset] = {
         schedule=ScheduleSpec(),
         train=TrainDefaults(
             # 3,000 steps: the texture autoencoder still gains there (measured on the default
-            # dataset: README, "Training the latent diffusion model";
-            # checkpoints/compact_default/autoencoder_val.csv).
+            # dataset: docs/training.md;
+            # checkpoints/compact_60min/autoencoder_val.csv).
             ae_steps=3000,
             ae_batch_size=8,
             ae_lr=1e-3,

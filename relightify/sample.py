@@ -22,7 +22,6 @@ non-empty ``--layout-mask`` before the model is even loaded); every file is writ
 from __future__ import annotations
 
 import dataclasses
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -33,10 +32,10 @@ import torch
 from relightify.complete import DEFAULT_ALGORITHM, complete, default_params, sample_prior
 from relightify.devices import torch_device
 from relightify.inpaint import INPAINTING, UNCONDITIONAL, algorithm
-from uvmaps.cli import cli_main
+from uvmaps.cli import cli_main, config_fields, write_record
 from uvmaps.conventions import from_network
 from uvmaps.figures import image_grid
-from uvmaps.image_io import ImageFileError, atomic_path, output_folder_problem, read_png, write_png
+from uvmaps.image_io import ImageFileError, output_folder_problem, read_png, write_png
 
 __all__ = ["MAP_FILES", "SampleConfig", "main", "run"]
 
@@ -68,7 +67,7 @@ class SampleConfig:
     """N > 0: write N samples of the prior instead of a completion."""
     algorithm: Algorithm | None = None
     """Sampler; default mcg_ddim for a completion (``relightify.complete.DEFAULT_ALGORITHM``; see
-    README, "Evaluation"), ddpm for the prior."""
+    docs/evaluation.md), ddpm for the prior."""
     steps: int | None = None
     """Reverse steps (levels); default: the algorithm's (T; 200 for ddim and mcg_ddim; 100 for
     repaint, ``relightify.complete.RECOMMENDED``)."""
@@ -262,16 +261,13 @@ def run(cfg: SampleConfig, model=None) -> dict:
     mode = _prior if cfg.unconditional else _complete
     summary = mode(cfg, model, name, params)
     record = {
-        "config": {
-            k: str(v) if isinstance(v, Path) else v for k, v in dataclasses.asdict(cfg).items()
-        },
+        "config": config_fields(cfg),
         "algorithm": name,
         "params": dataclasses.asdict(params),
         "model": {"res": model.res, "latent_shape": list(model.latent_shape)},
         **summary,
     }
-    with atomic_path(cfg.out / "config.json") as tmp:
-        tmp.write_text(json.dumps(record, indent=2))
+    write_record(cfg.out / "config.json", record)
     return record
 
 

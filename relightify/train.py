@@ -19,7 +19,7 @@ import sys
 import tyro
 
 from relightify.checkpoint import CheckpointError
-from relightify.data import DataError, dataset_sha256, manifest_sha256, read_manifest
+from relightify.data import DataError, dataset_meta, dataset_sha256, manifest_sha256, read_manifest
 from relightify.devices import torch_device
 from relightify.presets import get_preset
 from relightify.training.autoencoders import AutoencoderStage, AutoencoderTrainConfig
@@ -84,7 +84,8 @@ def train(cfg: AutoencoderTrainConfig | DiffusionTrainConfig) -> dict:
     try:
         rt.local_slice(cfg.batch_size)  # fail before any work if the batch does not split
         stage_cls = AutoencoderStage if isinstance(cfg, AutoencoderTrainConfig) else DiffusionStage
-        stage = stage_cls(cfg, rt, manifest_sha256(cfg.data), dataset_sha256(cfg.data))
+        dataset = dataset_meta(manifest_sha256(cfg.data), dataset_sha256(cfg.data))
+        stage = stage_cls(cfg, rt, dataset)
         summary = run_loop(stage, cfg, rt, cfg.out, cfg.steps, cfg.checkpoint_every)
     finally:
         rt.stop()

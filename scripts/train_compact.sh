@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The 60-minute chain of checkpoints/compact_default (its README.md): its dataset, the
+# The 60-minute chain of checkpoints/compact_60min (its README.md): its dataset, the
 # autoencoders, the diffusion UNet. Idempotent: each step resumes where it stopped.
 #   bash scripts/train_compact.sh            # DATA=data/compact, runs under out/
 # Timings go to out/dataset.time and out/<run folder name>.time (GNU time -v).

@@ -1,4 +1,4 @@
-"""Bad input and corrupt data in the dataset command, the preview and environment maps (issue 15).
+"""Bad input and corrupt data in the dataset command, the preview and environment maps.
 
 Every probe runs the real command in a subprocess: a refused run exits non-zero with one line on
 stderr naming the culprit, no traceback, and leaves nothing behind; corrupt finished samples are

@@ -73,7 +73,7 @@ def test_gain_invariant_psnr_removes_exactly_a_linear_gain() -> None:
 
 
 def test_sampler_overrides_are_typed_checked_and_change_the_cache_key() -> None:
-    from evaluation.runner import _first_params
+    from evaluation.runner import _unkeyed_params
 
     over = M.parse_sampler_overrides(["step_size=4", "num-steps=50"], ["mean", "mcg_ddim"])
     assert over == {"step_size": 4.0, "num_steps": 50}
@@ -86,20 +86,19 @@ def test_sampler_overrides_are_typed_checked_and_change_the_cache_key() -> None:
             M.parse_sampler_overrides(bad, ["mcg_ddim"])
     with pytest.raises(ValueError, match="none of the samplers"):
         M.parse_sampler_overrides(["step_size=4"], ["mean", "repaint"])
-    # The defaults resolve to the first version's params (cached completions stay valid),
-    # except where a default changed since (MCG+DDIM's reflectance_step, 1 then, and its
-    # resampling, none then): those must
-    # not reuse them; nor may any other setting.
+    # The defaults resolve to the params the cache key leaves out (cached completions stay
+    # valid), except MCG+DDIM's reflectance_step and resampling, whose defaults differ from
+    # them: those must not reuse them; nor may any other setting.
     changed = {"mcg_ddim": {"reflectance_step": 2.0, "jump_n_sample": 4}}
     for name in M.SAMPLERS:
         for quick in (False, True):
             resolved = dataclasses.asdict(M.sampler_params(name, quick, 100))
-            first = _first_params(name, quick, 100)
-            assert resolved == {**first, **changed.get(name, {})}, (name, quick)
-            assert (resolved == first) == (name not in changed), (name, quick)
-    assert dataclasses.asdict(params) != _first_params("mcg_ddim", False, 100)
+            unkeyed = _unkeyed_params(name, quick, 100)
+            assert resolved == {**unkeyed, **changed.get(name, {})}, (name, quick)
+            assert (resolved == unkeyed) == (name not in changed), (name, quick)
+    assert dataclasses.asdict(params) != _unkeyed_params("mcg_ddim", False, 100)
     one = M.sampler_params("mcg_ddim", False, 100, {"reflectance_step": 1.0, "jump_n_sample": 1})
-    assert dataclasses.asdict(one) == _first_params("mcg_ddim", False, 100)
+    assert dataclasses.asdict(one) == _unkeyed_params("mcg_ddim", False, 100)
 
 
 @dataclass
@@ -171,7 +170,7 @@ def test_mean_texture_is_scaled_to_the_observed_colour() -> None:
 
 def _sh_scene(res: int):
     """Normals over a patch of sphere, a smooth SH shading of them and its coefficients."""
-    from relightify.reconstruct.outputs import sh_basis
+    from relightify.spherical_harmonics import sh_basis
 
     v, u = np.mgrid[0:res, 0:res] / res
     theta, phi = 0.3 + 1.2 * v, -1.2 + 2.4 * u
@@ -489,7 +488,7 @@ def test_cached_completions_are_reused_only_with_their_seed(tmp_path: Path) -> N
     again = read_cached(path, 7)
     assert set(again) == {"maps", "calls"} and np.array_equal(again["maps"], maps)
     assert read_cached(path, 8) is None  # the sample sat elsewhere in another run's --ids
-    np.savez_compressed(path, maps=maps)  # written before the seed was recorded
+    np.savez_compressed(path, maps=maps)  # a file without a recorded seed
     assert np.array_equal(read_cached(path, 8)["maps"], maps)
 
 

@@ -230,7 +230,7 @@ def test_preview_of_the_dataset(reference: Path, tmp_path: Path) -> None:
 
 def test_envmap_split_by_family_holds_out_every_family() -> None:
     """With the shipped maps, val and test each get maps of all four families, disjoint from
-    train; "random" keeps the rule of earlier datasets (the whole set split at once)."""
+    train; "random" splits the whole set at once."""
     from datagen.dataset.plan import plan_dataset
     from envmaps import envmap_family
 

@@ -1,4 +1,4 @@
-"""Issue 12's training features: mirror augmentation (``--mirror-augment``) and each map's best
+"""Optional training features: mirror augmentation (``--mirror-augment``) and each map's best
 autoencoder weights (``--keep-best-autoencoders``). (Their resume after SIGKILL:
 test_train_resume.py.)"""
 
@@ -14,7 +14,7 @@ import torch
 from safetensors.torch import load_file
 
 import relightify.training.loop as loop
-from relightify.data import PackedSplit, mirror_maps
+from relightify.data import PackedSplit, dataset_meta, mirror_maps
 from relightify.model import Autoencoders
 from relightify.train import resolve, train
 from relightify.training.autoencoders import AutoencoderStage
@@ -77,7 +77,7 @@ def test_a_mirrored_batch_is_the_mirror_of_the_batch_in_network_space(dataset):
 
 def _stage(dataset, tmp_path, **kw) -> AutoencoderStage:
     cfg = resolve(ae_cfg(dataset, tmp_path, **kw))
-    return AutoencoderStage(cfg, CPU, "sha")
+    return AutoencoderStage(cfg, CPU, dataset_meta("sha"))
 
 
 def test_with_p0_training_batches_are_bit_identical(dataset, tmp_path):

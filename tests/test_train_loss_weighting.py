@@ -89,7 +89,7 @@ def test_a_v_run_records_its_weighting_and_chooses_by_val_v_loss(runs, tmp_path)
     train(diff_cfg(data, ae, out_v, steps=4, checkpoint_every=1, loss_weighting="v"))
     train(diff_cfg(data, ae, out_eps, steps=1, checkpoint_every=1))
     assert json.loads((out_v / "config.json").read_text())["loss_weighting"] == "v"
-    # at its default the field stays out of config.json (older runs resume, bytes rebuild)
+    # at its default the field stays out of config.json (OMIT_AT_DEFAULT: the shipped runs resume)
     assert "loss_weighting" not in json.loads((out_eps / "config.json").read_text())
     rows = [r.split(",") for r in (out_v / "val.csv").read_text().splitlines()]
     col = rows[0].index("val_loss_v")

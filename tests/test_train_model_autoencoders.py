@@ -1,7 +1,8 @@
 """The diffusion stage trained on a whole model's autoencoders (``--autoencoders
-model.safetensors``, e.g. a shipped checkpoint's), and the dataset check for autoencoders from
-before the dataset's content hash: such a checkpoint's dataset is recognised by its training
-split's recorded latent statistics, and one changed training sample is refused."""
+model.safetensors``, e.g. a shipped checkpoint's), and the dataset check for autoencoders
+without a dataset content hash (as the shipped checkpoints record theirs): such a checkpoint's
+dataset is recognised by its training split's recorded latent statistics, and one changed
+training sample is refused."""
 
 from __future__ import annotations
 
@@ -61,8 +62,8 @@ def test_a_model_file_gives_its_autoencoders_and_their_record(runs, tmp_path):
         load_autoencoders(ae / "train_state.safetensors")
 
 
-def _pre_hash_copy(ae: Path, out: Path) -> Path:
-    """The autoencoders file as a checkpoint from before the content hash records it: no
+def _copy_without_content_hash(ae: Path, out: Path) -> Path:
+    """The autoencoders file as a checkpoint without a content hash records it: no
     dataset_sha256, and the manifest hash of another merge of the dataset."""
     tensors, meta = read_checkpoint(ae / "autoencoders.safetensors", AUTOENCODERS_FORMAT)
     meta = {k: v for k, v in meta.items() if k != "dataset_sha256"}
@@ -72,10 +73,10 @@ def _pre_hash_copy(ae: Path, out: Path) -> Path:
     return out
 
 
-def test_pre_hash_autoencoders_are_judged_by_their_latent_statistics(runs, tmp_path):
+def test_autoencoders_without_a_content_hash_are_judged_by_their_latent_statistics(runs, tmp_path):
     data, ae, _ = runs
-    old = _pre_hash_copy(ae, tmp_path / "old_ae")
-    train(diff_cfg(data, old, tmp_path / "ok", steps=1, checkpoint_every=1))
+    unhashed = _copy_without_content_hash(ae, tmp_path / "unhashed_ae")
+    train(diff_cfg(data, unhashed, tmp_path / "ok", steps=1, checkpoint_every=1))
     model = LatentModel.from_checkpoint(tmp_path / "ok")
     assert model.meta["dataset_identity"] == "latent statistics"
     assert model.meta["latents_from"] == "encoded"
@@ -90,9 +91,9 @@ def test_pre_hash_autoencoders_are_judged_by_their_latent_statistics(runs, tmp_p
     arr[3, 4:8, 4:8, 0:3] = np.clip(arr[3, 4:8, 4:8, 0:3] + 0.1, 0, 1)
     np.save(train_file, arr)
     with pytest.raises(CheckpointError, match=r"latent statistics differ"):
-        train(diff_cfg(changed, old, tmp_path / "bad", steps=1, checkpoint_every=1))
-    # a pre-hash checkpoint with no latent statistics is judged by its manifest alone
-    tensors, meta = read_checkpoint(old / "autoencoders.safetensors", AUTOENCODERS_FORMAT)
+        train(diff_cfg(changed, unhashed, tmp_path / "bad", steps=1, checkpoint_every=1))
+    # a checkpoint without a content hash or latent statistics is judged by its manifest alone
+    tensors, meta = read_checkpoint(unhashed / "autoencoders.safetensors", AUTOENCODERS_FORMAT)
     bare = tmp_path / "bare"
     bare.mkdir()
     write_checkpoint(bare / "autoencoders.safetensors", tensors,

@@ -93,7 +93,8 @@ def step_of(path: Path) -> int:
 
 def extra_cli_args(cfg) -> list[str]:
     """The arguments beside ``cli_args`` for the settings of ``cfg`` these tests may also set:
-    the learning rate, and the optional training features (issue 12) it turns on."""
+    the learning rate and the optional training features (mirror augmentation, per-map best
+    autoencoders)."""
     args = [] if cfg.lr is None else ["--lr", str(cfg.lr)]
     if cfg.mirror_augment:
         args += ["--mirror-augment", str(cfg.mirror_augment)]

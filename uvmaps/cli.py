@@ -12,7 +12,16 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-__all__ = ["cli_main", "environment", "invocation", "jsonable", "table_main", "write_config"]
+__all__ = [
+    "cli_main",
+    "config_fields",
+    "environment",
+    "invocation",
+    "jsonable",
+    "table_main",
+    "write_config",
+    "write_record",
+]
 
 _command: list[str] | None = None  # the command line cli_main is running, for invocation()
 
@@ -69,6 +78,23 @@ def jsonable(value):
     if isinstance(value, (tuple, list, set, frozenset)):
         return [jsonable(v) for v in value]
     return value
+
+
+def config_fields(cfg) -> dict:
+    """The dataclass ``cfg``'s fields as ``write_record``'s records hold them under ``"config"``:
+    paths as strings, every other value as it is."""
+    from dataclasses import asdict
+
+    return {k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()}
+
+
+def write_record(path: Path, record: dict) -> None:
+    """``record`` as JSON (indent 2) at ``path``, written atomically: the ``config.json`` of
+    ``datagen.demo`` and ``relightify.sample``."""
+    from uvmaps.image_io import atomic_path
+
+    with atomic_path(Path(path)) as tmp:
+        tmp.write_text(json.dumps(record, indent=2))
 
 
 def write_config(path: Path, cfg, **extra) -> dict:

@@ -47,6 +47,22 @@ def _panels(rows: Sequence[Panels]) -> list[list[tuple[str | None, np.ndarray | 
     return grid
 
 
+def _columns(grid: list, col_titles: Sequence[str] | None, row_labels: Sequence[str] | None) -> int:
+    """The number of columns of ``image_grid``'s grid, after checking that it has some and
+    that its titles and labels fit it (``ValueError`` otherwise)."""
+    n_cols = max(len(row) for row in grid)
+    if n_cols == 0:
+        raise ValueError("image_grid: every row is empty")
+    if col_titles is not None:
+        if any(t is not None for row in grid for t, _ in row):
+            raise ValueError("image_grid: col_titles go with rows of lists, not of dicts")
+        if len(col_titles) > n_cols:
+            raise ValueError(f"image_grid: {len(col_titles)} col_titles for {n_cols} columns")
+    if row_labels is not None and len(row_labels) != len(grid):
+        raise ValueError(f"image_grid: {len(row_labels)} row_labels for {len(grid)} rows")
+    return n_cols
+
+
 def image_grid(
     path: str | Path,
     rows: Sequence[Panels],
@@ -73,16 +89,7 @@ def image_grid(
     it, before anything is drawn or written.
     """
     grid = _panels(rows)
-    n_cols = max(len(row) for row in grid)
-    if n_cols == 0:
-        raise ValueError("image_grid: every row is empty")
-    if col_titles is not None:
-        if any(t is not None for row in grid for t, _ in row):
-            raise ValueError("image_grid: col_titles go with rows of lists, not of dicts")
-        if len(col_titles) > n_cols:
-            raise ValueError(f"image_grid: {len(col_titles)} col_titles for {n_cols} columns")
-    if row_labels is not None and len(row_labels) != len(grid):
-        raise ValueError(f"image_grid: {len(row_labels)} row_labels for {len(grid)} rows")
+    n_cols = _columns(grid, col_titles, row_labels)
 
     import matplotlib
 

@@ -15,11 +15,13 @@ Levels come as a descending list ``[t_{N-1}, ..., t_0, -1]``: all T levels, or a
 subset for fewer steps. A step between non-adjacent levels uses the betas of the strided chain,
 ``1 - a_t / a_s`` (Nichol and Dhariwal 2021, Sec. 4), so that one function serves both.
 
-The loops are here too, so that a sampler module holds only its Params and its reverse step:
-``run_path`` walks the path of ``jump_schedule`` over the levels with a ``Step`` and reports
-each through ``report_step`` (``run_chain``: straight down, no jumps); ``run_prior`` (ddpm,
-ddim) and ``run_mcg`` (mcg, mcg_ddim, with or without resampling) build that step from a
-``Reverse``; score_sde and RePaint (with its jumps) step with ``replacement_step``.
+The loops are here too, so that a sampler module holds only its Params and the line that
+builds its ``sample``: ``run_path`` walks the path of ``jump_schedule`` over the levels with a
+``Step`` and reports each through ``report_step`` (``run_chain``: straight down, no jumps);
+``run_prior`` (ddpm, ddim) and ``run_mcg`` (mcg, mcg_ddim, with or without resampling) build
+that step from a ``Reverse`` (``ddpm_reverse``, ``ddim_reverse``); score_sde and RePaint (with
+its jumps) step with ``replacement_step``. ``sampler`` writes the public signature once;
+``prior_sampler``, ``replacement_sampler`` and ``mcg_sampler`` build a module's ``sample`` on it.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from itertools import pairwise
-from typing import Literal, Protocol
+from typing import Any, Literal, Protocol
 
 import torch
 
@@ -439,3 +441,106 @@ def run_mcg(
                         generator, scale)  # fmt: skip
 
     return run_path(schedule, params.num_steps, z_T, step, callback, generator, jumps)
+
+
+Sampler = Callable[..., torch.Tensor]
+"""A sampler module's public ``sample(denoiser, z_T, schedule, constraint, params=None, *,
+generator, callback=None) -> z0`` (built by ``sampler``)."""
+Run = Callable[..., torch.Tensor]
+"""(denoiser, z_T, schedule, constraint, params, generator, callback) -> z0: a sampler's body,
+params filled in."""
+ReverseFor = Callable[[NoiseSchedule, Any, torch.Generator], Reverse]
+"""(schedule, params, generator) -> the ``Reverse`` step of one run."""
+
+
+def sampler(params_type: type, run: Run, doc: str) -> Sampler:
+    """The public ``sample`` of a sampler module, in the one signature all of them share, so
+    that a caller runs any of them alike: params None means ``params_type()``; ``run`` gets
+    the arguments and returns z0; ``doc`` is the docstring."""
+
+    def sample(
+        denoiser: Denoiser,
+        z_T: torch.Tensor,
+        schedule: NoiseSchedule,
+        constraint: Constraint | None,
+        params: Any = None,
+        *,
+        generator: torch.Generator,
+        callback: Callback | None = None,
+    ) -> torch.Tensor:
+        params = params or params_type()
+        return run(denoiser, z_T, schedule, constraint, params, generator, callback)
+
+    sample.__doc__ = doc
+    return sample
+
+
+def ddpm_reverse(schedule: NoiseSchedule, params: Any, generator: torch.Generator) -> Reverse:
+    """``ddpm_step`` as the reverse step of one run (params are not read)."""
+    return lambda z_t, t, s, pred: ddpm_step(schedule, z_t, t, s, pred.eps, generator)
+
+
+def ddim_reverse(schedule: NoiseSchedule, params: Any, generator: torch.Generator) -> Reverse:
+    """``ddim_step`` with ``params.eta`` as the reverse step of one run."""
+
+    def reverse(z_t: torch.Tensor, t: int, s: int, pred: Prediction) -> torch.Tensor:
+        return ddim_step(schedule, z_t, t, s, pred.eps, pred.z0_hat, params.eta, generator)
+
+    return reverse
+
+
+def _jumps(params: Any, resampling: bool) -> tuple[int, int]:
+    """RePaint's (jump_length, jump_n_sample) of params when the sampler resamples, else the
+    plain descent."""
+    return (params.jump_length, params.jump_n_sample) if resampling else (1, 1)
+
+
+def prior_sampler(name: str, params_type: type, reverse: ReverseFor) -> Sampler:
+    """ddpm, ddim: ``run_prior`` on the steps of ``reverse``; a constraint that observes
+    anything is refused (``require_unconditional``, naming the sampler ``name``)."""
+
+    def run(denoiser, z_T, schedule, constraint, params, generator, callback):
+        require_unconditional(constraint, name)
+        step = reverse(schedule, params, generator)
+        return run_prior(schedule, denoiser, step, z_T, params.num_steps, callback)
+
+    doc = """z_T (B, ...) start noise -> z0 (B, ...), a sample of the prior. constraint must be
+    None or empty. callback gets {step, num_steps, t, t_next, z, z0_hat} after each step."""
+    return sampler(params_type, run, doc)
+
+
+def replacement_sampler(params_type: type, resampling: bool = False) -> Sampler:
+    """score_sde, and repaint with ``resampling`` (params.jump_length, params.jump_n_sample):
+    ``replacement_step`` on every move down of ``run_path``."""
+
+    def run(denoiser, z_T, schedule, constraint, params, generator, callback):
+        constraint = active(constraint, z_T)
+
+        def step(z_t: torch.Tensor, t: int, s: int) -> tuple[torch.Tensor, Prediction, dict]:
+            return replacement_step(schedule, denoiser, z_t, t, s, constraint, generator)
+
+        jumps = _jumps(params, resampling)
+        return run_path(schedule, params.num_steps, z_T, step, callback, generator, jumps)
+
+    doc = """z_T (B, C, ...) start noise -> z0 (B, C, ...) with the observed entries equal to
+    constraint.known. callback gets {step, num_steps, t, t_next, z, z0_hat, residual (B,)}
+    after each down step (model call); up steps (resampling) are not reported."""
+    return sampler(params_type, run, doc)
+
+
+def mcg_sampler(params_type: type, reverse: ReverseFor, resampling: bool = False) -> Sampler:
+    """mcg, mcg_ddim: ``run_mcg`` on the steps of ``reverse``, with RePaint's resampling when
+    ``resampling`` (params.jump_length, params.jump_n_sample)."""
+
+    def run(denoiser, z_T, schedule, constraint, params, generator, callback):
+        step = reverse(schedule, params, generator)
+        jumps = _jumps(params, resampling)
+        return run_mcg(
+            schedule, denoiser, step, z_T, constraint, params, generator, callback, jumps
+        )
+
+    doc = """z_T (B, C, ...) start noise -> z0 (B, C, ...) with the observed entries equal to
+    constraint.known. callback gets {step, num_steps, t, t_next, z, z0_hat, residual (B,),
+    step_size (B,): the effective alpha for the squared loss} after each down step. Without a
+    constraint this is the prior sampler on the same reverse step (ddpm or ddim)."""
+    return sampler(params_type, run, doc)

@@ -13,11 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import torch
-
-from relightify.denoiser import Denoiser
 from relightify.inpaint import _steps
-from relightify.inpaint.constraint import Constraint
 from relightify.schedule import NoiseSchedule
 
 __all__ = ["Params", "sample"]
@@ -37,22 +33,6 @@ class Params:
         return self.num_steps
 
 
-def sample(
-    denoiser: Denoiser,
-    z_T: torch.Tensor,
-    schedule: NoiseSchedule,
-    constraint: Constraint | None,
-    params: Params | None = None,
-    *,
-    generator: torch.Generator,
-    callback: _steps.Callback | None = None,
-) -> torch.Tensor:
-    """z_T (B, ...) start noise -> z0 (B, ...), a sample of the prior. constraint must be
-    None or empty. callback gets {step, num_steps, t, t_next, z, z0_hat} after each step."""
-    _steps.require_unconditional(constraint, "ddim")
-    params = params or Params()
-
-    def reverse(z_t: torch.Tensor, t: int, s: int, pred: _steps.Prediction) -> torch.Tensor:
-        return _steps.ddim_step(schedule, z_t, t, s, pred.eps, pred.z0_hat, params.eta, generator)
-
-    return _steps.run_prior(schedule, denoiser, reverse, z_T, params.num_steps, callback)
+sample = _steps.prior_sampler("ddim", Params, _steps.ddim_reverse)
+"""``sample(denoiser, z_T, schedule, constraint, params=None, *, generator, callback=None)
+-> z0``: DDIM steps (``_steps.ddim_step``, Params.eta) down the sub-sequence; no constraint."""

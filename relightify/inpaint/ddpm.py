@@ -10,12 +10,7 @@ Code name -> paper symbol (DDPM):
 
 from __future__ import annotations
 
-import torch
-
-from relightify.denoiser import Denoiser
 from relightify.inpaint import _steps
-from relightify.inpaint.constraint import Constraint
-from relightify.schedule import NoiseSchedule
 
 __all__ = ["Params", "sample"]
 
@@ -25,22 +20,6 @@ class Params(_steps.LevelParams):
     chain."""
 
 
-def sample(
-    denoiser: Denoiser,
-    z_T: torch.Tensor,
-    schedule: NoiseSchedule,
-    constraint: Constraint | None,
-    params: Params | None = None,
-    *,
-    generator: torch.Generator,
-    callback: _steps.Callback | None = None,
-) -> torch.Tensor:
-    """z_T (B, ...) start noise -> z0 (B, ...), a sample of the prior. constraint must be
-    None or empty. callback gets {step, num_steps, t, t_next, z, z0_hat} after each step."""
-    _steps.require_unconditional(constraint, "ddpm")
-    params = params or Params()
-
-    def reverse(z_t: torch.Tensor, t: int, s: int, pred: _steps.Prediction) -> torch.Tensor:
-        return _steps.ddpm_step(schedule, z_t, t, s, pred.eps, generator)
-
-    return _steps.run_prior(schedule, denoiser, reverse, z_T, params.num_steps, callback)
+sample = _steps.prior_sampler("ddpm", Params, _steps.ddpm_reverse)
+"""``sample(denoiser, z_T, schedule, constraint, params=None, *, generator, callback=None)
+-> z0``: the ancestral step (``_steps.ddpm_step``) from level to level; no constraint."""

@@ -9,8 +9,7 @@ Latent inpainting leaks at the mask border unless three things are done:
    the unknown texels *of the UV layout's face region* (``layout_mask``): outside it the map
    is kept as given, which is what the autoencoder saw in training (the texture is black
    there). Filling the background too makes the encoder's input unlike any training map, and
-   that corrupts the known cells themselves (measured figures: README, "Inpainting
-   samplers");
+   that corrupts the known cells themselves (measured figures: docs/samplers.md);
 3. after decoding, the observed texels can be pasted back (``paste_observed``), since the
    autoencoder does not reproduce them exactly; ``seamless_paste`` does it without the colour
    step that a plain paste leaves at the mask edge (the completion's gradients are kept in the

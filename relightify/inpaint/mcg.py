@@ -22,26 +22,22 @@ the squared loss with alpha = step / (2 ||r||): the step no longer scales with t
 Both are here; the default is the official norm (norm="l2"), since Eq. 9 gives no value of
 alpha and the squared form's useful alpha depends on the latent scale and the size of the
 known region, with step_size 0.5 rather than the official 1.0, the value chosen on the
-committed compact checkpoint by ``benchmarks/tune_mcg_step.py --algorithm mcg``. The callback
+shipped compact checkpoint by ``benchmarks/tune_mcg_step.py --algorithm mcg``. The callback
 reports the residual and the effective alpha every step. A constant alpha (norm="squared")
 accumulates over the steps, so scale it with 1 / N when the number of steps N changes; the
 best multiple of 1 / N was measured on the Gaussian exactness test
 (``benchmarks/bench_gaussian_kl.py``). z0_hat is not clamped (latents are not bounded to
 [-1, 1]); every step is detached, so memory does not grow with the number of steps.
 
-Measured figures (PSNR of each step on the trained model, KL on the Gaussian): README,
-"Inpainting samplers".
+Measured figures (PSNR of each step on the trained model, KL on the Gaussian):
+docs/samplers.md.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-import torch
-
-from relightify.denoiser import Denoiser
 from relightify.inpaint import _steps
-from relightify.inpaint.constraint import Constraint
 from relightify.schedule import NoiseSchedule
 
 __all__ = ["Params", "sample"]
@@ -67,23 +63,6 @@ class Params:
         return self.num_steps or schedule.num_steps
 
 
-def sample(
-    denoiser: Denoiser,
-    z_T: torch.Tensor,
-    schedule: NoiseSchedule,
-    constraint: Constraint | None,
-    params: Params | None = None,
-    *,
-    generator: torch.Generator,
-    callback: _steps.Callback | None = None,
-) -> torch.Tensor:
-    """z_T (B, C, ...) start noise -> z0 (B, C, ...) with the observed entries equal to
-    constraint.known. callback gets {step, num_steps, t, t_next, z, z0_hat, residual (B,),
-    step_size (B,): the effective alpha for the squared loss} after each step. Without a
-    constraint this is ancestral DDPM sampling."""
-    params = params or Params()
-
-    def reverse(z_t: torch.Tensor, t: int, s: int, pred: _steps.Prediction) -> torch.Tensor:
-        return _steps.ddpm_step(schedule, z_t, t, s, pred.eps, generator)
-
-    return _steps.run_mcg(schedule, denoiser, reverse, z_T, constraint, params, generator, callback)
+sample = _steps.mcg_sampler(Params, _steps.ddpm_reverse)
+"""``sample(denoiser, z_T, schedule, constraint, params=None, *, generator, callback=None)
+-> z0``: an MCG step (``_steps.mcg_step``) on the ancestral step at every level."""

@@ -13,7 +13,7 @@ Code name -> paper symbol (Relightify Eq. 9; DDIM: Song, Meng and Ermon 2021):
     z               m . z_{T_s}^known + (1 - m) . (z_s^unknown - alpha grad) (9b, 9e, 9f)
 
 The step-size convention is the one of ``relightify.inpaint.mcg`` (the non-squared norm, as
-the official MCG code); see there. The default step, 0.5, was chosen on the committed compact
+the official MCG code); see there. The default step, 0.5, was chosen on the shipped compact
 checkpoint with ``benchmarks/tune_mcg_step.py``. A constant alpha (norm="squared") is applied
 once per DDIM step: scale it with 1 / N; its best multiple depends on eta (deterministic steps,
 eta = 0, want a smaller one than eta = 1, where this is strided MCG). The known latent is
@@ -26,18 +26,14 @@ RePaint resamples so that the unknown part can harmonise with the pasted known p
 manifold-constraint gradient is kept on every step as well.
 
 Measured figures (PSNR against the step on the trained model, KL on the Gaussian, run time):
-README, "Inpainting samplers".
+docs/samplers.md.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-import torch
-
-from relightify.denoiser import Denoiser
 from relightify.inpaint import _steps
-from relightify.inpaint.constraint import Constraint
 from relightify.schedule import NoiseSchedule
 
 __all__ = ["Params", "sample"]
@@ -75,25 +71,7 @@ class Params:
         return _steps.down_steps(path)
 
 
-def sample(
-    denoiser: Denoiser,
-    z_T: torch.Tensor,
-    schedule: NoiseSchedule,
-    constraint: Constraint | None,
-    params: Params | None = None,
-    *,
-    generator: torch.Generator,
-    callback: _steps.Callback | None = None,
-) -> torch.Tensor:
-    """z_T (B, C, ...) start noise -> z0 (B, C, ...) with the observed entries equal to
-    constraint.known. callback gets {step, num_steps, t, t_next, z, z0_hat, residual (B,),
-    step_size (B,): the effective alpha for the squared loss} after each step. Without a
-    constraint this is DDIM sampling."""
-    params = params or Params()
-
-    def reverse(z_t: torch.Tensor, t: int, s: int, pred: _steps.Prediction) -> torch.Tensor:
-        return _steps.ddim_step(schedule, z_t, t, s, pred.eps, pred.z0_hat, params.eta, generator)
-
-    jumps = (params.jump_length, params.jump_n_sample)
-    return _steps.run_mcg(schedule, denoiser, reverse, z_T, constraint, params, generator, callback,
-                          jumps)  # fmt: skip
+sample = _steps.mcg_sampler(Params, _steps.ddim_reverse, resampling=True)
+"""``sample(denoiser, z_T, schedule, constraint, params=None, *, generator, callback=None)
+-> z0``: an MCG step (``_steps.mcg_step``) on the DDIM step at every move
+down the sub-sequence, on RePaint's path of jumps when Params.jump_n_sample > 1."""

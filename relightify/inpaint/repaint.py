@@ -18,12 +18,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import torch
-
-from relightify.denoiser import Denoiser
 from relightify.inpaint import _steps
 from relightify.inpaint._steps import jump_schedule
-from relightify.inpaint.constraint import Constraint
 from relightify.schedule import NoiseSchedule
 
 __all__ = ["Params", "jump_schedule", "sample"]
@@ -50,24 +46,6 @@ class Params:
         return self.num_steps or schedule.num_steps
 
 
-def sample(
-    denoiser: Denoiser,
-    z_T: torch.Tensor,
-    schedule: NoiseSchedule,
-    constraint: Constraint | None,
-    params: Params | None = None,
-    *,
-    generator: torch.Generator,
-    callback: _steps.Callback | None = None,
-) -> torch.Tensor:
-    """z_T (B, C, ...) start noise -> z0 (B, C, ...) with the observed entries equal to
-    constraint.known. callback gets {step, num_steps, t, t_next, z, z0_hat, residual (B,)}
-    after each down step (model call); up steps are not reported."""
-    params = params or Params()
-    constraint = _steps.active(constraint, z_T)
-
-    def step(z_t: torch.Tensor, t: int, s: int) -> tuple[torch.Tensor, _steps.Prediction, dict]:
-        return _steps.replacement_step(schedule, denoiser, z_t, t, s, constraint, generator)
-
-    jumps = (params.jump_length, params.jump_n_sample)
-    return _steps.run_path(schedule, params.num_steps, z_T, step, callback, generator, jumps)
+sample = _steps.replacement_sampler(Params, resampling=True)
+"""``sample(denoiser, z_T, schedule, constraint, params=None, *, generator, callback=None)
+-> z0``: replacement steps on RePaint's path of jumps (``_steps.run_path``)."""

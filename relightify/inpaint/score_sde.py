@@ -17,12 +17,7 @@ joint score at a noised copy of the known part): it is not exact even for Gaussi
 
 from __future__ import annotations
 
-import torch
-
-from relightify.denoiser import Denoiser
 from relightify.inpaint import _steps
-from relightify.inpaint.constraint import Constraint
-from relightify.schedule import NoiseSchedule
 
 __all__ = ["Params", "sample"]
 
@@ -32,22 +27,6 @@ class Params(_steps.LevelParams):
     chain."""
 
 
-def sample(
-    denoiser: Denoiser,
-    z_T: torch.Tensor,
-    schedule: NoiseSchedule,
-    constraint: Constraint | None,
-    params: Params | None = None,
-    *,
-    generator: torch.Generator,
-    callback: _steps.Callback | None = None,
-) -> torch.Tensor:
-    """z_T (B, C, ...) start noise -> z0 (B, C, ...) with the observed entries equal to
-    constraint.known. callback gets {step, num_steps, t, t_next, z, z0_hat, residual (B,)}."""
-    params = params or Params()
-    constraint = _steps.active(constraint, z_T)
-
-    def step(z_t: torch.Tensor, t: int, s: int) -> tuple[torch.Tensor, _steps.Prediction, dict]:
-        return _steps.replacement_step(schedule, denoiser, z_t, t, s, constraint, generator)
-
-    return _steps.run_chain(schedule, params.num_steps, z_T, step, callback)
+sample = _steps.replacement_sampler(Params)
+"""``sample(denoiser, z_T, schedule, constraint, params=None, *, generator, callback=None)
+-> z0``: a replacement step (``_steps.replacement_step``) at every level."""

@@ -13,7 +13,7 @@ units (LDM sums both per image: kl_weight 1e-6 for kl-f8; here 1e-4, see below).
 = mu + sigma * eps with eps drawn per step from (seed, step). The texture alone is colour-augmented
 (random per-channel gains, ``texture_gain_aug``): the val and test splits are lit by environment
 maps no training sample uses, and without it the compact texture autoencoder returned the training
-split's mean colour for every input (measured: README, "Training the latent diffusion model").
+split's mean colour for every input (measured: docs/training.md).
 The optional discriminator is a PatchGAN per map with the hinge loss (LDM ``hinge_d_loss``) and a
 fixed weight instead of LDM's adaptive one. At each checkpoint the EMA
 weights are validated on the val split (PSNR and SSIM per map over the face region, in [0, 1]) and
@@ -21,7 +21,7 @@ their latent statistics measured on the whole training split: mean and std of th
 and the scale factor 1 / std stored with them.
 
 Best weights per map (``keep_best_autoencoders``, off by default): the four autoencoders peak at
-different steps (README, "Training the latent diffusion model"), so with the flag the stage's
+different steps (docs/training.md), so with the flag the stage's
 final ``autoencoders.safetensors`` (the file the diffusion stage reads) holds, for each map, the
 EMA weights of its highest val PSNR over the run, with that step's latent statistics and val
 figures; its metadata (``best_steps``) and ``autoencoders_best.json`` beside it say which step
@@ -32,7 +32,7 @@ Mirror augmentation (``mirror_augment``, off by default): ``relightify.data.mirr
 training batches, per sample with that probability (``relightify.training.loop.mirror_flags``).
 
 KL weight: LDM's 1e-6 and 1e-4 gave the same texture autoencoder on the compact preset
-(measured: README, "Training the latent diffusion model"): at these weights the KL term is far
+(measured: docs/training.md): at these weights the KL term is far
 below the reconstruction terms either way. 1e-4 is the default, the larger of two equally good
 values, as a bound on the latent scale; the latent std of every autoencoder is logged at each
 checkpoint (``val.csv``) and divided out by its scale factor.
@@ -50,7 +50,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from relightify.checkpoint import CheckpointError
-from relightify.data import PackedSplit, dataset_meta, to_unit
+from relightify.data import PackedSplit, to_unit
 from relightify.image_metrics import masked_mean, psnr, ssim_map
 from relightify.model import Autoencoders
 from relightify.networks import PatchDiscriminator
@@ -116,7 +116,7 @@ class AutoencoderTrainConfig(TrainCommon):
     stats_batch: int = 16
     """Batch size of validation and latent statistics (no effect on training: the latents and
     their statistics are bit-identical at any batch size on the CPU, the val figures the same
-    to about six digits; 16 took 0.77-0.87 of 32's time on 2 CPU cores in
+    to about six digits; 16 is faster than 32 on 2 CPU cores,
     ``benchmarks/bench_stats_batch.py``)."""
     keep_best_autoencoders: bool = False
     """Write, as autoencoders.safetensors, each map's EMA weights of its best val PSNR over the
@@ -219,17 +219,14 @@ def latent_statistics(
 
 
 class AutoencoderStage:
+    """Stage 1 for ``run_loop``: the four autoencoders (and their discriminators) on
+    ``cfg.data``, whose identity ``dataset`` (``relightify.data.dataset_meta``) every
+    checkpoint records."""
+
     name = "autoencoders"
 
-    def __init__(
-        self,
-        cfg: AutoencoderTrainConfig,
-        rt: Runtime,
-        manifest_sha256: str,
-        dataset_sha256: str | None = None,
-    ) -> None:
-        self.cfg, self.rt, self.manifest_sha256 = cfg, rt, manifest_sha256
-        self.dataset_meta = dataset_meta(manifest_sha256, dataset_sha256)
+    def __init__(self, cfg: AutoencoderTrainConfig, rt: Runtime, dataset: dict[str, str]) -> None:
+        self.cfg, self.rt, self.dataset_meta = cfg, rt, dataset
         preset = get_preset(cfg.preset)
         self.train = PackedSplit(cfg.data, "train", preset.res)
         self.val = PackedSplit(cfg.data, "val", preset.res)

@@ -36,7 +36,7 @@ import torch
 import torch.nn.functional as F
 
 from relightify.checkpoint import CheckpointError, file_sha256, read_checkpoint
-from relightify.data import PackedSplit, dataset_meta, dataset_mismatch
+from relightify.data import PackedSplit, dataset_mismatch
 from relightify.model import (
     AUTOENCODERS_FORMAT,
     MODEL_FORMAT,
@@ -45,7 +45,7 @@ from relightify.model import (
     eps_from_output,
 )
 from relightify.networks import build_unet, unet_kwargs
-from relightify.presets import get_preset
+from relightify.presets import Preset, get_preset
 from relightify.schedule import NoiseSchedule, linear_schedule
 from relightify.training.latent_cache import (
     autoencoder_hashes,
@@ -98,8 +98,8 @@ class DiffusionTrainConfig(TrainCommon):
     """(t, eps) draws per val sample for the validation loss."""
     stats_batch: int = 16
     """Batch size of encoding and validation (no effect on training: the latents are
-    bit-identical at any batch size on the CPU; 16 took 0.77-0.87 of 32's time on 2 CPU
-    cores in ``benchmarks/bench_stats_batch.py``)."""
+    bit-identical at any batch size on the CPU; 16 is faster than 32 on 2 CPU cores,
+    ``benchmarks/bench_stats_batch.py``)."""
     init_from: Path | None = None
     """Fine-tune a whole model (its ``model.safetensors``): the UNet starts from its weights,
     and its autoencoders and latent scale factors are used (so --autoencoders is not given).
@@ -140,13 +140,14 @@ LATENT_STATS_TOLERANCE = 1e-6
 """Largest difference, in units of each map's latent std, between the per-map latent mean and
 std that an autoencoders checkpoint recorded over its training split and those of the split
 at hand, for the two to count as the same training data (float rounding: about 1e-8; one
-changed sample of 2,560 moves a figure by about 1e-4, ``checkpoints/compact_default``)."""
+changed sample of 2,560 moves a figure by about 1e-4, ``checkpoints/compact_60min``)."""
 
 
 def _judged_by_latents(meta: dict) -> bool:
-    """Whether an autoencoders' metadata is from before the dataset's content hash
-    (``dataset_mismatch`` then compares manifest bytes, which a rebuild at another commit
-    changes) and records latent statistics, so that its dataset can be recognised by them."""
+    """Whether an autoencoders' metadata has no dataset content hash (as the shipped
+    checkpoints' has none: ``dataset_mismatch`` then compares manifest bytes, which a rebuild at
+    another commit changes) and records latent statistics, so that its dataset can be
+    recognised by them."""
     return not meta.get("dataset_sha256") and bool(meta.get("latent_stats"))
 
 
@@ -218,31 +219,16 @@ def _draws(gen: torch.Generator, batch: int, shape, num_steps: int):
 
 
 class DiffusionStage:
+    """Stage 2 for ``run_loop``: the UNet on the latents of ``cfg.autoencoders`` (trained on
+    the same dataset) or fine-tuned from ``cfg.init_from``'s model; every checkpoint records
+    the dataset's identity ``dataset`` (``relightify.data.dataset_meta``)."""
+
     name = "diffusion"
 
-    def __init__(
-        self,
-        cfg: DiffusionTrainConfig,
-        rt: Runtime,
-        manifest_sha256: str,
-        dataset_sha256: str | None = None,
-    ) -> None:
-        self.cfg, self.rt, self.manifest_sha256 = cfg, rt, manifest_sha256
-        self.dataset_meta = dataset_meta(manifest_sha256, dataset_sha256)
+    def __init__(self, cfg: DiffusionTrainConfig, rt: Runtime, dataset: dict[str, str]) -> None:
+        self.cfg, self.rt, self.dataset_meta = cfg, rt, dataset
         preset = get_preset(cfg.preset)
-        init, self.init_meta, problem = None, {}, None
-        if cfg.init_from is not None:
-            init = self._load_init(cfg.init_from)
-            ae_path = cfg.init_from
-        else:
-            ae_path = cfg.autoencoders
-            ae_path = ae_path / "autoencoders.safetensors" if ae_path.is_dir() else ae_path
-            self.autoencoders, self.ae_meta, self.ae_sha256 = load_autoencoders(ae_path)
-            problem = dataset_mismatch(self.ae_meta, self.dataset_meta)
-            if problem is not None and not _judged_by_latents(self.ae_meta):
-                raise CheckpointError(
-                    f"{ae_path}: trained on another dataset than {cfg.data} ({problem})"
-                )
+        init, ae_path, problem = self._take_autoencoders()
         self.autoencoders.to(rt.device)
         if self.autoencoders.res != preset.res:
             raise CheckpointError(
@@ -253,47 +239,85 @@ class DiffusionStage:
                               "beta_start": preset.schedule.beta_start,
                               "beta_end": preset.schedule.beta_end}  # fmt: skip
         self.schedule = linear_schedule(**self.schedule_spec)
-        b = cfg.stats_batch
         train_split = PackedSplit(cfg.data, "train", preset.res)
         val_split = PackedSplit(cfg.data, "val", preset.res)
+        self._take_latents(train_split, val_split, None if init is not None else ae_path)
+        self.dataset_identity: str | None = None
+        if problem is not None:
+            self._recognise_dataset(ae_path, problem)
+        self.z_train_mirror = None
+        if cfg.mirror_augment > 0:
+            self.z_train_mirror = encode_split(self.autoencoders, train_split, cfg.stats_batch,
+                                               rt.device, mirror=True)  # fmt: skip
+        self._build_unet(preset, init)
+        self.loss_columns = ["loss"]
+        self.model_file = "model.safetensors"
+        self.best_metric = "val_loss" if cfg.loss_weighting == "eps" else "val_loss_v"
+
+    def _take_autoencoders(self) -> tuple[LatentModel | None, Path, str | None]:
+        """Load the run's autoencoders (``self.autoencoders``, ``ae_meta``, ``ae_sha256``,
+        ``init_meta``) from --init-from's model or from --autoencoders, refusing autoencoders
+        of another dataset; returns (the model to fine-tune or None, the file they came from,
+        the dataset mismatch left to ``_recognise_dataset`` or None)."""
+        cfg = self.cfg
+        self.init_meta = {}
+        if cfg.init_from is not None:
+            return self._load_init(cfg.init_from), cfg.init_from, None
+        ae_path = cfg.autoencoders
+        ae_path = ae_path / "autoencoders.safetensors" if ae_path.is_dir() else ae_path
+        self.autoencoders, self.ae_meta, self.ae_sha256 = load_autoencoders(ae_path)
+        problem = dataset_mismatch(self.ae_meta, self.dataset_meta)
+        if problem is not None and not _judged_by_latents(self.ae_meta):
+            raise CheckpointError(
+                f"{ae_path}: trained on another dataset than {cfg.data} ({problem})"
+            )
+        return None, ae_path, problem
+
+    def _take_latents(self, train_split: PackedSplit, val_split: PackedSplit,
+                      ae_path: Path | None) -> None:  # fmt: skip
+        """``z_train``, ``z_val``: the splits' scaled latents, from the latents file beside
+        ``ae_path`` when it holds exactly what encoding would give (``latent_cache``; CPU
+        only, None: never), else encoded here; ``latents_from`` says which."""
+        b, device = self.cfg.stats_batch, self.rt.device
         cached = None
-        if init is None and rt.device.type == "cpu":
+        if ae_path is not None and device.type == "cpu":
             counts = {"train": len(train_split), "val": len(val_split)}
-            context = encoding_context(rt.device, b, self.dataset_meta, counts)
+            context = encoding_context(device, b, self.dataset_meta, counts)
             weights = autoencoder_hashes(self.autoencoders)
             cached = load_latents(latents_file(ae_path), weights, context)
         # "autoencoder stage": its latents file held these weights' latents (latent_cache)
         self.latents_from = "encoded" if cached is None else "autoencoder stage"
         if cached is not None:
-            self.z_train = scaled_latents(self.autoencoders, cached["train"]).to(rt.device)
-            self.z_val = scaled_latents(self.autoencoders, cached["val"]).to(rt.device)
+            self.z_train = scaled_latents(self.autoencoders, cached["train"]).to(device)
+            self.z_val = scaled_latents(self.autoencoders, cached["val"]).to(device)
         else:
-            self.z_train = encode_split(self.autoencoders, train_split, b, rt.device)
-            self.z_val = encode_split(self.autoencoders, val_split, b, rt.device)
-        # autoencoders from before the dataset's content hash, made from this dataset if its
-        # training split encodes to their recorded latent statistics
-        self.dataset_identity: str | None = None
-        if problem is not None:
-            worst = latent_stats_difference(self.autoencoders, self.z_train,
-                                            self.ae_meta["latent_stats"])  # fmt: skip
-            if not worst <= LATENT_STATS_TOLERANCE:
-                raise CheckpointError(
-                    f"{ae_path}: trained on another dataset than {cfg.data} ({problem}; its "
-                    f"training split's latent statistics differ from the recorded ones by "
-                    f"{worst:.2e} of a std)"
-                )
-            self.dataset_identity = "latent statistics"
-        self.z_train_mirror = None
-        if cfg.mirror_augment > 0:
-            self.z_train_mirror = encode_split(self.autoencoders, train_split, b, rt.device,
-                                               mirror=True)  # fmt: skip
+            self.z_train = encode_split(self.autoencoders, train_split, b, device)
+            self.z_val = encode_split(self.autoencoders, val_split, b, device)
+
+    def _recognise_dataset(self, ae_path: Path, problem: str) -> None:
+        """Autoencoders without a dataset content hash (the shipped checkpoints'): made from
+        this dataset if its training split encodes to their recorded latent statistics, else
+        refused."""
+        worst = latent_stats_difference(self.autoencoders, self.z_train,
+                                        self.ae_meta["latent_stats"])  # fmt: skip
+        if not worst <= LATENT_STATS_TOLERANCE:
+            raise CheckpointError(
+                f"{ae_path}: trained on another dataset than {self.cfg.data} ({problem}; its "
+                f"training split's latent statistics differ from the recorded ones by "
+                f"{worst:.2e} of a std)"
+            )
+        self.dataset_identity = "latent statistics"
+
+    def _build_unet(self, preset: Preset, init: LatentModel | None) -> None:
+        """The UNet (from ``init``'s weights when fine-tuning), its optimizer and EMA."""
+        cfg = self.cfg
         shape = self.autoencoders.latent_shape
         self.unet_arch = unet_kwargs(preset.unet, shape[0], shape[1])
         self.unet = build_unet(self.unet_arch, seed=cfg.seed)
         if init is not None:
             self._start_from(init, cfg.init_from)
-        self.unet = self.unet.to(rt.device).train()
-        self.wrapped = rt.wrap(self.unet)
+        self.unet = self.unet.to(self.rt.device).train()
+        self.wrapped = self.rt.wrap(self.unet)
         opt = torch.optim.AdamW(self.unet.parameters(), lr=cfg.lr, betas=cfg.betas,
                                 weight_decay=cfg.weight_decay)  # fmt: skip
         from diffusers.training_utils import EMAModel
@@ -302,9 +326,6 @@ class DiffusionStage:
                        power=cfg.ema_power)  # fmt: skip
         self.state = TrainState({"unet": self.unet}, {"unet": opt}, {"unet": ema})
         self.base_lrs = {"unet": cfg.lr}
-        self.loss_columns = ["loss"]
-        self.model_file = "model.safetensors"
-        self.best_metric = "val_loss" if cfg.loss_weighting == "eps" else "val_loss_v"
 
     def _load_init(self, path: Path) -> LatentModel:
         """The model to fine-tune; its autoencoders (and their metadata) become this run's."""

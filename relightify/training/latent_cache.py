@@ -10,7 +10,7 @@ of the weights that made them equals that of the weights it loaded, and the data
 ``relightify.data.dataset_mismatch`` judges it), the split sizes, the batch size, the device
 type, the CPU thread count and the torch version are the ones it runs with. Anything else (no
 file, another dataset, a kill between writing the latents and the autoencoders) makes it encode
-as before, so the file can cost an encode but never change a latent or a weight. The mirrored
+them itself, so the file can cost an encode but never change a latent or a weight. The mirrored
 training split, which the autoencoder stage never encodes, is always encoded. Both stages keep
 and take the latents on the CPU only, where encoding is the cost (on CUDA it takes seconds, and
 cuDNN's kernels need not repeat their bits).

@@ -53,9 +53,9 @@ STATE_FILE = "train_state.safetensors"
 # Settings that may differ when a run is resumed: they change its speed, not its weights
 # (stats_batch moves the val figures in about the sixth digit, as a summation order does).
 RUN_ONLY_FIELDS = ("progress", "threads", "stats_batch")
-# Settings added after the shipped checkpoint (checkpoints/compact_default) was trained, with
-# their defaults: left out of config.json and of every checkpoint's metadata while at their
-# default, so that the recorded commands rebuild the same bytes and older runs resume.
+# Settings left out of config.json and of every checkpoint's metadata while at their default
+# (given here): the shipped checkpoints' run folders (checkpoints/compact_60min, compact_long)
+# do not name them, so that their recorded commands rebuild the same bytes and resume there.
 OMIT_AT_DEFAULT: dict[str, object] = {
     "mirror_augment": 0.0,
     "keep_best_autoencoders": False,
@@ -79,7 +79,9 @@ class TrainCommon:
     lr: float | None = None
     """Peak AdamW learning rate (linear warm-up, then cosine decay to lr * lr_min_ratio)."""
     warmup_steps: int | None = None
+    """Steps of the linear learning-rate warm-up."""
     lr_min_ratio: float = 0.1
+    """The learning rate at the end of the cosine decay, over the peak."""
     weight_decay: float = 0.0
     """AdamW decoupled weight decay."""
     grad_clip: float = 1.0
@@ -87,6 +89,7 @@ class TrainCommon:
     ema_decay: float = 0.999
     """Cap of the EMA decay (diffusers EMAModel with warm-up: 1 - (1 + step) ** -ema_power)."""
     ema_power: float = 0.75
+    """Power of the EMA decay's warm-up."""
     checkpoint_every: int | None = None
     """Steps between checkpoints (a restart loses at most this many)."""
     log_every: int = 10
