@@ -1,9 +1,10 @@
 # Two commands do everything: `make demo` and `make test`. Both set up first (idempotent).
+# The user guide is README.md; every command's flags are in docs/cli.md (`make docs`).
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.setup-stamp
 
-.PHONY: setup demo demo-bake dataset-compact train-compact train-compact-long dataset-compact-lights train-compact-lights test test-slow lint format bench envmaps face-model clean
+.PHONY: setup demo demo-bake dataset-compact train-compact train-compact-long dataset-compact-lights train-compact-lights test test-slow lint format docs bench envmaps face-model clean
 
 $(STAMP): pyproject.toml scripts/setup.sh
 	bash scripts/setup.sh
@@ -17,7 +18,7 @@ demo: $(STAMP)
 	$(PY) -m datagen.preview data/default
 
 # The shipped checkpoints' dataset (800 subjects x 4 maps at 64 px; the evaluation's default
-# --data), and its whole training chain (scripts/train_compact.sh; checkpoints/compact_default).
+# --data), and its whole training chain (scripts/train_compact.sh; checkpoints/compact_60min).
 dataset-compact: $(STAMP)
 	$(PY) -m datagen.render_uv --envmaps envmaps/ --out data/compact --num-subjects 800 --res 64 --workers 2
 
@@ -25,13 +26,13 @@ train-compact: $(STAMP)
 	bash scripts/train_compact.sh
 
 # The same chain with a 6,000-step diffusion stage (3x the preset's) on the same autoencoders:
-# checkpoints/compact_long (README, "Training the latent diffusion model").
+# checkpoints/compact_long, the default checkpoint (docs/training.md).
 train-compact-long: $(STAMP)
 	LDM=out/compact_ldm_long DIFFUSION_STEPS=6000 bash scripts/train_compact.sh
 
 # More training lighting: 200 random maps that light training samples only (val and test are
 # data/compact's, byte for byte), and compact_long's UNet fine-tuned on them for 3,000 steps
-# into out/ft_lights/ (not shipped: no measurable gain; results/lights/README.md).
+# into out/ft_lights/ (not shipped: no measurable gain; experiments/lighting_variety/README.md).
 dataset-compact-lights: $(STAMP)
 	$(PY) -m envmaps.generate --random 200 --out data/train_envmaps
 	$(PY) -m datagen.render_uv --envmaps envmaps/ --train-envmaps data/train_envmaps --out data/compact_lights --num-subjects 800 --res 64 --workers 2
@@ -50,6 +51,10 @@ lint: $(STAMP)
 format: $(STAMP)
 	$(VENV)/bin/ruff format .
 	$(VENV)/bin/ruff check --fix .
+
+# docs/cli.md from every command's --help (tests/test_docs.py fails when it is out of date).
+docs: $(STAMP)
+	$(PY) scripts/cli_reference.py
 
 # Two pytest workers (pytest-xdist; a test file stays on one worker, so its module fixtures
 # are built once), one BLAS/OpenMP thread each so that they do not fight over the cores.
