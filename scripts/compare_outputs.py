@@ -9,9 +9,13 @@
 (``datagen.render_uv``, 6 subjects x 2 maps at 64 px, the shipped maps), its contact sheet
 (``datagen.preview``), the demo bake (``datagen.demo``), a faces sheet
 (``datagen.preview_faces``), a completion with the committed checkpoint (``relightify.sample``,
-MCG+DDIM, 20 steps, on a partial texture of the dataset) and two prior samples. It writes
+MCG+DDIM, 20 steps, on a partial texture of the dataset), two prior samples, a reconstruction
+of scikit-image's astronaut photo (``relightify.reconstruct`` at 128 px, 4 spp, 2 turntable
+frames) and a quick evaluation run on the small dataset (``evaluation.multipie_table --quick``
+with two classical methods, ``mean_sh`` and MCG+DDIM). It writes
 ``hashes.json``: the sha256 of every file written, with the fields that name the code version,
-a path (the trees' own folders differ) or a time removed from JSON files first. ``compare``
+a path (the trees' own folders differ) or a time removed first from JSON files, CSV columns
+and the arrays of ``.npz`` files. ``compare``
 lists the files whose bytes differ, separately for data (maps, arrays, JSON) and for figures
 (PNG contact sheets drawn by matplotlib, which a change of layout alters on purpose). Exit 1
 when any data file differs.
@@ -20,16 +24,20 @@ when any data file differs.
 from __future__ import annotations
 
 import argparse
+import csv
 import hashlib
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+
 # JSON fields that legitimately differ between two runs of the same code on other folders/times.
-VOLATILE = {"code_version", "seconds", "bake_seconds", "out", "checkpoint", "dataset",
-            "partial", "known_mask", "envmap", "envmaps"}  # fmt: skip
+VOLATILE = {"code_version", "commit", "seconds", "bake_seconds", "stage_seconds", "out",
+            "checkpoint", "dataset", "partial", "known_mask", "envmap", "envmaps"}  # fmt: skip
 FIGURES = {"preview.png", "contact_sheet.png", "faces.png"}
 
 
@@ -44,9 +52,24 @@ def _strip(value):
 def _digest(path: Path) -> str:
     if path.suffix == ".json":
         data = json.dumps(_strip(json.loads(path.read_text())), sort_keys=True).encode()
+    elif path.suffix == ".csv":  # every column but the timings
+        rows = list(csv.reader(path.read_text().splitlines()))
+        keep = [i for i, name in enumerate(rows[0] if rows else []) if name not in VOLATILE]
+        data = json.dumps([[row[i] for i in keep if i < len(row)] for row in rows]).encode()
+    elif path.suffix == ".npz":  # every array but the timings, by name and bytes
+        with np.load(path) as arrays:
+            data = b"".join(name.encode() + arrays[name].tobytes()
+                            for name in sorted(arrays.files) if name not in VOLATILE)  # fmt: skip
     else:
         data = path.read_bytes()
     return hashlib.sha256(data).hexdigest()
+
+
+def _name(path: Path, out: Path) -> str:
+    """The path below ``out``, with the evaluation cache's dataset key dropped: it hashes the
+    dataset's manifest config, which names the folders the two runs were made in."""
+    parts = path.relative_to(out).parts
+    return "/".join(re.sub(r"^(protocol-[0-9a-f]+)-[0-9a-f]+$", r"\1", p) for p in parts)
 
 
 def _partial_inputs(dataset: Path, out: Path, python: str, env: dict) -> None:
@@ -54,6 +77,8 @@ def _partial_inputs(dataset: Path, out: Path, python: str, env: dict) -> None:
     code = f"""
 import json, numpy as np, OpenEXR, png
 from pathlib import Path
+
+import numpy as np
 root = Path({str(dataset)!r}); out = Path({str(out)!r}); out.mkdir(parents=True, exist_ok=True)
 sid = json.loads((root / "config.json").read_text()) and sorted((root / "samples").iterdir())[0]
 with OpenEXR.File(str(sid / "texture.exr"), separate_channels=True) as f:
@@ -67,6 +92,15 @@ png.Writer(w, h, greyscale=False, bitdepth=8).write(open(out / "partial.png", "w
 png.Writer(w, h, greyscale=True, bitdepth=8).write(open(out / "known.png", "wb"),
                                                    (known * 255).astype(np.uint8))
 """
+    subprocess.run([python, "-c", code], check=True, env=env)
+
+
+def _photo(path: Path, python: str, env: dict) -> None:
+    """scikit-image's astronaut photo, a real portrait that ships in a package, as a PNG."""
+    code = (
+        "import skimage.data, skimage.io; "
+        f"skimage.io.imsave({str(path)!r}, skimage.data.astronaut(), check_contrast=False)"
+    )
     subprocess.run([python, "-c", code], check=True, env=env)
 
 
@@ -94,6 +128,15 @@ def run(tree: Path, out: Path) -> None:
     ):  # fmt: skip
         print("compare_outputs: relightify.sample", " ".join(args), flush=True)
         subprocess.run([py, "-m", "relightify.sample", *args], cwd=out, env=env, check=True)
+    _photo(out / "inputs" / "astronaut.png", py, env)
+    print("compare_outputs: relightify.reconstruct inputs/astronaut.png", flush=True)
+    subprocess.run([py, "-m", "relightify.reconstruct", "inputs/astronaut.png", "--out", "recon",
+                    "--tex-res", "128", "--render-spp", "4", "--turntable-frames", "2",
+                    "--threads", "2"], cwd=out, env=env, check=True)  # fmt: skip
+    print("compare_outputs: evaluation.multipie_table --quick on ds", flush=True)
+    subprocess.run([py, "-m", "evaluation.multipie_table", "--data", "ds", "--quick",
+                    "--methods", "mean", "mirror", "mean_sh", "mcg_ddim", "--cache", "cache",
+                    "--out", "eval", "--no-progress"], cwd=out, env=env, check=True)  # fmt: skip
     hashes = _hashes(out)
     (out / "hashes.json").write_text(json.dumps(hashes, indent=1))
     print(f"compare_outputs: {len(hashes)} files hashed into {out / 'hashes.json'}")
@@ -101,7 +144,7 @@ def run(tree: Path, out: Path) -> None:
 
 def _hashes(out: Path) -> dict[str, str]:
     return {
-        str(p.relative_to(out)): _digest(p)
+        _name(p, out): _digest(p)
         for p in sorted(out.rglob("*"))
         if p.is_file() and p.name != "hashes.json"
     }
