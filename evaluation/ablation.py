@@ -173,7 +173,7 @@ def make_tables(rows: list[dict], sampler: str, k: int, noun: str = "test sample
 
 
 def run(cfg: AblationConfig) -> Path:
-    out = cfg.out or Path("results/ablation")
+    out = cfg.out or Path("out/ablation")
     problem = output_folder_problem(out)
     if problem:
         raise ValueError(problem)

@@ -63,7 +63,6 @@ DEFAULT_OUTPUTS = (
     ),
     DefaultOutput("relit", "Relit renders", ("summary.png", "*.png")),
     DefaultOutput("identity", "Identity of the reconstructions", ("identity_hist.png",)),
-    DefaultOutput("ablation", "Draws and paste of the sampler", ("psnr_by_yaw.png",)),
     DefaultOutput("prior_checks", "Prior checks: spread and seam", ("prior_checks.png",)),
 )
 """The dashboard's sections, in page order."""

@@ -63,7 +63,8 @@ class EvalConfig:
     checkpoint: Path | None = None
     """A ``model.safetensors``; default: ``relightify.model.DEFAULT_CHECKPOINT``."""
     out: Path | None = None
-    """Output folder; default ``results/<command>``."""
+    """Output folder; default ``results/<command>`` (``out/ablation`` for ``evaluation.ablation``,
+    whose variants are an experiment's, not a headline)."""
     cache: Path = Path("results/cache")
     """Cache of photographed inputs and completions (shared by the commands)."""
     samples: int = 4

@@ -35,7 +35,6 @@ SECTIONS = {
     "reflectance_psnr": (7, 5, 6),
     "relit": (5, 5, 5),
     "identity": (4, 7),
-    "ablation": (8, 6, 8),
     "prior_checks": (4, 4, 7),
 }
 PRIOR_CHECK_RUNS = ("on_compact", "on_default", "repaint_seam")
@@ -47,11 +46,10 @@ FIGURES = {
     "reflectance_psnr": ("psnr_by_yaw.png", "examples.png"),
     "relit": ("summary.png", "face_0005_00.png", "face_0014_03.png", "face_0020_02.png"),
     "identity": ("identity_hist.png", "previews/astronaut.png"),
-    "ablation": ("psnr_by_yaw.png",),
     "prior_checks": ("prior_checks.png",),
 }
 SHOWN = {"multipie_table": 1, "multipie_table_fitted": 1, "reflectance_psnr": 1, "relit": 4,
-         "identity": 1, "ablation": 1, "prior_checks": 1}  # fmt: skip
+         "identity": 1, "prior_checks": 1}  # fmt: skip
 """How many of each run's FIGURES the page shows (the others are linked)."""
 
 
@@ -173,13 +171,14 @@ def test_missing_default_output(tmp_path: Path) -> None:
     results = _fake_tree(tmp_path)
     shutil.rmtree(results / "identity")
     (results / "relit" / "table.md").unlink()
-    out = run(ReportConfig(results=results, out=results / "report"))
+    nowhere = tmp_path / "no_experiments"
+    out = run(ReportConfig(results=results, out=results / "report", experiments=nowhere))
     md = (out / "report.md").read_text()
     assert "| identity | **missing** | | |" in md
     assert "**Missing:** no table.md or config.json in `" in md and "/identity/`." in md
     assert "Identity of the reconstructions" not in md
     assert "**Missing:** `relit/table.md`." in md
-    assert "(not found: experiments/README.md)" in md
+    assert "(not found: " in md and "no_experiments/README.md)" in md
 
 
 def test_writes_are_atomic(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
