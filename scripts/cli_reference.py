@@ -32,6 +32,7 @@ COMMANDS: list[tuple[str, tuple[str, ...], str]] = [
     # (module, subcommand arguments, the job it does: the README's section)
     ("datagen.render_uv", (), "Make a dataset"),
     ("datagen.preview", (), "Make a dataset"),
+    ("datagen.variety", (), "Make a dataset"),
     ("datagen.preview_faces", (), "Use your own faces"),
     ("datagen.demo", (), "Make a dataset"),
     ("datagen.build_face_model", (), "Use your own faces"),
