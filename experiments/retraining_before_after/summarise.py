@@ -8,8 +8,8 @@ Reads ``experiments/retraining_before_after/{before,after}/multipie_table/metric
 the prior checks
 ``experiments/prior_checks_by_checkpoint/{before_retraining,retrained}_on_compact``; the third
 column ("after, seamless paste") is the same checkpoint with the seamless paste, on the same 4
-samples taken from ``results/ablation/metrics.csv`` (its "one draw, seamless paste", draw 0 of that
-run's 4 per input, and the classical methods and train mean maps of that run) and
+samples taken from ``experiments/seamless_paste/run/metrics.csv`` (its "one draw, seamless
+paste", draw 0 of that run's 4 per input, and the classical methods and train mean maps of that run) and
 ``experiments/prior_checks_by_checkpoint/retrained_seamless``. """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
-ABLATION = ROOT / "results" / "ablation" / "metrics.csv"
+ABLATION = ROOT / "experiments" / "seamless_paste" / "run" / "metrics.csv"
 PRIOR_CHECKS = HERE.parent / "prior_checks_by_checkpoint"
 CLASSICAL = ("mean", "mirror", "biharmonic")
 
