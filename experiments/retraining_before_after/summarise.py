@@ -9,7 +9,8 @@ the prior checks
 ``experiments/prior_checks_by_checkpoint/{before_retraining,retrained}_on_compact``; the third
 column ("after, seamless paste") is the same checkpoint with the seamless paste, on the same 4
 samples taken from ``experiments/seamless_paste/run/metrics.csv`` (its "one draw, seamless
-paste", draw 0 of that run's 4 per input, and the classical methods and train mean maps of that run) and
+paste", draw 0 of that run's 4 per input, and the classical methods and train mean maps of
+that run) and
 ``experiments/prior_checks_by_checkpoint/retrained_seamless``. """
 
 from __future__ import annotations
