@@ -22,7 +22,7 @@ from datagen.default_faces import FaceGenerator, skin_maps
 from datagen.face_detect import LandmarkError, detect_landmarks
 from datagen.face_model import FaceModel
 from envmaps import DEFAULT_FOLDER, read_envmap
-from relightify.reconstruct.fit import fit_landmarks
+from relightify.reconstruct.fit import fit_landmarks, overlay_error
 from relightify.reconstruct.refine import RefineConfig, refine_fit
 from uvmaps.conventions import linear_to_srgb
 
@@ -37,18 +37,6 @@ def orbit_camera(target: np.ndarray, yaw: float, pitch: float) -> Camera:
     a, b = np.radians(yaw), np.radians(pitch)
     eye = target + 0.6 * np.array([np.sin(a) * np.cos(b), np.sin(b), np.cos(a) * np.cos(b)])
     return Camera.look_at(tuple(eye), tuple(target), fov_x_deg=30, width=SIZE, height=SIZE)
-
-
-def overlay_error(model, result, vertices, camera) -> float:
-    """Mean pixel distance over the face region between the fitted mesh through the fitted
-    camera and the true mesh through the true camera."""
-    region = np.unique(model.faces[model.face_mask])
-    fitted = model.vertices(result.identity, result.expression)[region].astype(float)
-    return float(
-        np.linalg.norm(
-            result.camera.project(fitted) - camera.project(vertices[region].astype(float)), axis=1
-        ).mean()
-    )
 
 
 def rotation_error_deg(R: np.ndarray, truth: np.ndarray) -> float:
