@@ -1,4 +1,4 @@
-"""Figures of the three data fixes of issue 12 item 3, at the model's 64 texels.
+"""Figures of the three fixes to the face generator (this folder's README), at 64 texels.
 
 Run from a checkout's root: ``python -m experiments.face_generator_fixes.measure``; the
 "before" figures are the same code run on the commit before the fixes (then without the hair
