@@ -12,8 +12,8 @@ percent in the span of the 9 real harmonics Y_lm, l <= 2, of the unit normal n =
 with L_lm the light's radiance coefficients. Coefficients come in the order Y_00, Y_1-1, Y_10,
 Y_11, Y_2-2, Y_2-1, Y_20, Y_21, Y_22 (:data:`SH_BANDS` gives the band l of each).
 
-The basis is here twice, side by side: :func:`sh_basis` in NumPy and :func:`sh_basis_torch` in
-torch (for autograd); the same arithmetic, so equal values. The fits solve for coefficients by
+The basis comes in NumPy (:func:`sh_basis`) and torch (:func:`sh_basis_torch`, for autograd),
+both from the one list of terms, so equal values. The fits solve for coefficients by
 least squares on observed samples: :func:`fit_sh_lstsq` through LAPACK's least squares and
 :func:`fit_sh_ridge` through the normal equations with a penalty. The two round differently,
 so which one a caller uses is part of its results.
@@ -45,36 +45,26 @@ SH_BANDS = (0, 1, 1, 1, 2, 2, 2, 2, 2)
 """The band l of each of the 9 coefficients, in the basis order."""
 
 
+def _basis_terms(normals, constant):
+    """The 9 terms of eq. 3 at unit normals (..., 3), Y_00 given as ``constant`` (an array
+    of the normals' shape and type, filled with 0.282095): NumPy and torch alike."""
+    x, y, z = normals[..., 0], normals[..., 1], normals[..., 2]
+    return [constant, 0.488603 * y, 0.488603 * z, 0.488603 * x,
+            1.092548 * x * y, 1.092548 * y * z, 0.315392 * (3.0 * z * z - 1.0),
+            1.092548 * x * z, 0.546274 * (x * x - y * y)]  # fmt: skip
+
+
 def sh_basis(normals: np.ndarray) -> np.ndarray:
     """The 9 real spherical harmonics Y_lm (..., 9) at unit normals (..., 3) (NumPy; the dtype
     of ``normals``)."""
-    x, y, z = normals[..., 0], normals[..., 1], normals[..., 2]
-    return np.stack([
-        0.282095 * np.ones_like(x), 0.488603 * y, 0.488603 * z, 0.488603 * x,
-        1.092548 * x * y, 1.092548 * y * z, 0.315392 * (3 * z * z - 1), 1.092548 * x * z,
-        0.546274 * (x * x - y * y),
-    ], -1)  # fmt: skip
+    return np.stack(_basis_terms(normals, np.full_like(normals[..., 0], 0.282095)), -1)
 
 
 def sh_basis_torch(normals):
     """:func:`sh_basis` for a torch tensor of unit normals (..., 3) -> (..., 9), differentiable."""
     import torch
 
-    x, y, z = normals[..., 0], normals[..., 1], normals[..., 2]
-    return torch.stack(
-        [
-            torch.full_like(x, 0.282095),
-            0.488603 * y,
-            0.488603 * z,
-            0.488603 * x,
-            1.092548 * x * y,
-            1.092548 * y * z,
-            0.315392 * (3.0 * z * z - 1.0),
-            1.092548 * x * z,
-            0.546274 * (x * x - y * y),
-        ],
-        -1,
-    )
+    return torch.stack(_basis_terms(normals, torch.full_like(normals[..., 0], 0.282095)), -1)
 
 
 def lambertian_weights(n: int = SH_COEFFICIENTS) -> list[float]:
