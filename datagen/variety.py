@@ -39,8 +39,15 @@ import numpy as np
 import tyro
 
 from uvmaps.cli import cli_main, invocation
-from uvmaps.conventions import MAP_CHANNELS, NUM_CHANNELS, linear_to_srgb, srgb_to_linear
+from uvmaps.conventions import MAP_CHANNELS, linear_to_srgb, srgb_to_linear
 from uvmaps.image_io import atomic_path
+from uvmaps.packed import (
+    DataError,
+    check_packed_shapes,
+    load_packed_array,
+    packed_split_files,
+    read_manifest,
+)
 
 __all__ = [
     "FIGURES",
@@ -91,47 +98,18 @@ class VarietyConfig:
 
 def _split_arrays(data: Path, split: str) -> tuple[np.ndarray, np.ndarray, list[str], Path, Path]:
     """(maps (N, H, W, 10), face masks (N, H, W), ids, their two files) of one packed split,
-    memory-mapped."""
+    memory-mapped (read and checked by :mod:`uvmaps.packed`)."""
     if not data.is_dir():
         raise VarietyError(f"{data}: no such dataset folder")
-    path = data / "manifest.json"
-    if not path.is_file():
-        raise VarietyError(f"{path}: no manifest.json (is {data} a dataset folder?)")
     try:
-        manifest = json.loads(path.read_bytes().decode("utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError) as err:
-        raise VarietyError(f"{path}: not a readable JSON manifest ({err})") from None
-    splits = manifest.get("packed", {}).get("splits") if isinstance(manifest, dict) else None
-    if not isinstance(splits, dict):
-        raise VarietyError(f"{path}: no packed splits (not a packed dataset manifest)")
-    if split not in splits:
-        raise VarietyError(f"{path}: no packed split {split!r} (it has: {', '.join(splits)})")
-    info = splits[split]
-    try:
-        ids = list(info["ids"])
-        data_path, mask_path = data / info["data"], data / info["face_mask"]
-    except (KeyError, TypeError):
-        raise VarietyError(
-            f"{path}: packed.splits.{split} is not an object with 'ids', 'data' and 'face_mask'"
-        ) from None
-    arrays = []
-    for p, ndim in ((data_path, 4), (mask_path, 3)):
-        if not p.is_file():
-            raise VarietyError(f"{p}: packed array missing")
-        try:
-            a = np.load(p, mmap_mode="r", allow_pickle=False)
-        except (ValueError, OSError, EOFError) as err:
-            raise VarietyError(f"{p}: not a readable .npy array ({err})") from None
-        if a.ndim != ndim:
-            raise VarietyError(f"{p}: {a.ndim}-D array, expected {ndim}-D")
-        arrays.append(a)
-    maps, masks = arrays
-    n, h, w, c = maps.shape
-    if c != NUM_CHANNELS or masks.shape != (n, h, w) or n != len(ids) or n == 0:
-        raise VarietyError(
-            f"{data_path}: shape {maps.shape} with face mask {masks.shape} and {len(ids)} ids; "
-            f"expected (N, H, W, {NUM_CHANNELS}), (N, H, W), N = ids > 0"
-        )
+        ids, data_path, mask_path = packed_split_files(data, read_manifest(data), split)
+        maps = load_packed_array(data_path, ndim=4)
+        masks = load_packed_array(mask_path, ndim=3)
+        check_packed_shapes(maps, masks, ids, data_path)
+    except DataError as err:
+        raise VarietyError(str(err)) from None
+    if not ids:
+        raise VarietyError(f"{data_path}: the {split} split holds no samples")
     if not np.issubdtype(maps.dtype, np.floating):
         raise VarietyError(f"{data_path}: dtype {maps.dtype}, expected floating point")
     return maps, masks, ids, data_path, mask_path

@@ -23,7 +23,6 @@ its bits, so that the check costs little beside a training run).
 from __future__ import annotations
 
 import hashlib
-import json
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +31,6 @@ import torch.nn.functional as F
 
 from uvmaps.conventions import (
     MAP_CHANNELS,
-    NUM_CHANNELS,
     PACKED_CHANNELS,
     channel_mismatches,
     decode_normals,
@@ -41,6 +39,13 @@ from uvmaps.conventions import (
     to_network,
 )
 from uvmaps.dataset_id import dataset_sha256 as _dataset_sha256
+from uvmaps.packed import (
+    DataError,
+    check_packed_shapes,
+    load_packed_array,
+    packed_split_files,
+    read_manifest,
+)
 
 __all__ = [
     "DataError",
@@ -55,10 +60,6 @@ __all__ = [
     "resize_maps",
     "to_unit",
 ]
-
-
-class DataError(ValueError):
-    """A dataset folder that cannot be read for training; the message names the file."""
 
 
 def manifest_sha256(root: str | Path) -> str:
@@ -98,30 +99,6 @@ def dataset_mismatch(meta: dict, dataset: dict[str, str]) -> str | None:
     if meta.get(key) == dataset.get(key):
         return None
     return f"{key} {meta.get(key)} in the checkpoint, {dataset.get(key)} in the dataset"
-
-
-def read_manifest(root: str | Path) -> dict:
-    """``root/manifest.json`` as a dict; ``DataError`` naming the file when it is missing,
-    unreadable, not JSON (e.g. truncated) or not a JSON object."""
-    path = Path(root) / "manifest.json"
-    if not path.is_file():
-        raise DataError(f"{path}: no manifest.json (is {root} a dataset folder?)")
-    try:
-        manifest = json.loads(path.read_bytes().decode("utf-8"))
-    except OSError as err:
-        raise DataError(f"{path}: cannot read the manifest ({err.strerror or err})") from None
-    except UnicodeDecodeError:
-        raise DataError(f"{path}: not a JSON manifest (not UTF-8 text)") from None
-    except json.JSONDecodeError as err:
-        raise DataError(
-            f"{path}: not valid JSON ({err.msg} at line {err.lineno} column {err.colno}; "
-            "truncated?)"
-        ) from None
-    if not isinstance(manifest, dict):
-        raise DataError(
-            f"{path}: the manifest is a JSON {type(manifest).__name__}, expected an object"
-        )
-    return manifest
 
 
 def resize_maps(x: torch.Tensor, res: int) -> torch.Tensor:
@@ -183,20 +160,7 @@ class PackedSplit:
         manifest_path = self.root / "manifest.json"
         manifest = read_manifest(self.root)
         self.manifest_sha256 = manifest_sha256(self.root)
-        try:
-            info = manifest["packed"]["splits"][split]
-            self.ids: list[str] = list(info["ids"])
-            data_path = self.root / info["data"]
-            mask_path = self.root / info["face_mask"]
-        except KeyError as err:
-            raise DataError(
-                f"{manifest_path}: no packed split {split!r} (missing key {err})"
-            ) from None
-        except TypeError:
-            raise DataError(
-                f"{manifest_path}: packed.splits.{split} is not an object with 'ids', 'data' "
-                "and 'face_mask'"
-            ) from None
+        self.ids, data_path, mask_path = packed_split_files(self.root, manifest, split)
         problems = channel_mismatches(manifest)
         if problems:
             raise DataError(
@@ -204,15 +168,10 @@ class PackedSplit:
                 + "; ".join(problems)
             )
         self.split, self.res = split, res
-        self.data = _load_array(data_path, ndim=4)
-        self.face_mask = _load_array(mask_path, ndim=3)
-        n, h, w, c = self.data.shape
-        if c != NUM_CHANNELS or self.face_mask.shape != (n, h, w) or n != len(self.ids):
-            raise DataError(
-                f"{data_path}: shape {self.data.shape} with face mask {self.face_mask.shape} and "
-                f"{len(self.ids)} ids; expected (N, H, W, {NUM_CHANNELS}), (N, H, W), N = ids"
-            )
-        self.source_res = (h, w)
+        self.data = load_packed_array(data_path, ndim=4)
+        self.face_mask = load_packed_array(mask_path, ndim=3)
+        check_packed_shapes(self.data, self.face_mask, self.ids, data_path)
+        self.source_res = self.data.shape[1:3]
         check_model_space(self.data, data_path, self.ids)
 
     def __len__(self) -> int:
@@ -232,44 +191,6 @@ class PackedSplit:
         maps = to_network(resize_maps(maps, self.res))
         face = (resize_maps(mask_t, self.res) >= 0.5).float()
         return maps.contiguous(), face
-
-
-def _npy_data_size(path: Path) -> tuple[int, int] | None:
-    """(header length, data bytes) that a ``.npy`` file's header declares, or None when the
-    header cannot be read (``np.load`` then says why)."""
-    fmt = np.lib.format
-    try:
-        with open(path, "rb") as f:
-            version = fmt.read_magic(f)
-            read = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
-            shape, _, dtype = read(f)
-            offset = f.tell()
-    except (ValueError, OSError, EOFError, SyntaxError):
-        return None
-    if dtype.hasobject:
-        return None
-    return offset, int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
-
-
-def _load_array(path: Path, ndim: int) -> np.ndarray:
-    if not path.is_file():
-        raise DataError(f"{path}: packed array missing (re-run datagen.render_uv to pack)")
-    declared = _npy_data_size(path)
-    size = path.stat().st_size
-    if declared is not None and size < sum(declared):
-        raise DataError(
-            f"{path}: truncated packed array: the file is {size} bytes, its header says "
-            f"{sum(declared)} (re-run datagen.render_uv to pack)"
-        )
-    try:
-        array = np.load(path, mmap_mode="r", allow_pickle=False)
-    except (ValueError, OSError, EOFError) as err:
-        raise DataError(f"{path}: not a readable .npy array ({err}; truncated?)") from None
-    if not isinstance(array, np.ndarray):
-        raise DataError(f"{path}: not a .npy array")
-    if array.ndim != ndim:
-        raise DataError(f"{path}: {array.ndim}-D array, expected {ndim}-D")
-    return array
 
 
 _CHUNK_BYTES = 32 << 20
