@@ -7,13 +7,14 @@ demo, the dataset command, the previews and the benchmarks all make the same fac
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import copy
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from datagen.face_layout import FaceLayout
 from datagen.face_model import FaceModel
-from datagen.reflectance import Reflectance, generate_reflectance
+from datagen.reflectance import Reflectance, generate_reflectance, sample_params
 from datagen.subjects import Subject
 from datagen.uv_bake import SkinMaps
 
@@ -33,6 +34,8 @@ class GeneratedFace:
     expression: np.ndarray
     """(n_expression,) blendshape weights in [0, 1]."""
     reflectance: Reflectance
+    reflectance_state: dict | None = field(default=None, repr=False)
+    """The generator's state before the reflectance was drawn (for :meth:`FaceGenerator.retone`)."""
 
 
 class FaceGenerator:
@@ -51,9 +54,23 @@ class FaceGenerator:
         identity = self.model.sample_identity(rng)
         expression = self.model.sample_expression(rng, sparsity=self.expression_sparsity)
         mesh = self.model.mesh(identity, expression, name=name)
+        state = copy.deepcopy(rng.bit_generator.state)
         refl = generate_reflectance(self.layout, self.res, rng)
         subject = Subject(
             name, mesh, refl.diffuse_albedo, refl.specular_albedo, refl.normals,
             self.layout.face_mask,
         )  # fmt: skip
-        return GeneratedFace(subject, identity, expression, refl)
+        return GeneratedFace(subject, identity, expression, refl, state)
+
+    def retone(self, face: GeneratedFace, melanin: float, haemoglobin: float) -> np.ndarray:
+        """The same face's diffuse albedo (H, W, 3) at another base skin tone: every draw of
+        its maps repeated, only the base melanin and haemoglobin fractions replaced (the
+        reference that skin-tone augmentation matches a generated face to, so that the face
+        keeps its own spread of tone)."""
+        if face.reflectance_state is None:
+            raise ValueError(f"{face.subject.name}: made without its generator state")
+        rng = np.random.default_rng()
+        rng.bit_generator.state = copy.deepcopy(face.reflectance_state)
+        sample_params(rng)  # the same draws as generate_reflectance's own
+        params = replace(face.reflectance.params, melanin=melanin, haemoglobin=haemoglobin)
+        return generate_reflectance(self.layout, self.res, rng, params=params).diffuse_albedo

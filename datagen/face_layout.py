@@ -25,10 +25,12 @@ __all__ = [
     "REGION_NAMES",
     "TEMPLATE_LANDMARKS_UV",
     "FaceLayout",
+    "brow_polygon",
     "face_regions",
     "local_grid",
     "polyline_distance",
     "smooth_mask",
+    "soft_polygon",
     "uv_grid",
 ]
 
@@ -238,7 +240,7 @@ def local_grid(points: np.ndarray, pad: float, res: int):
     return slice(r0, r1), slice(c0, c1), u, v
 
 
-def _soft_polygon(poly: np.ndarray, res: int, sigma: float) -> np.ndarray:
+def soft_polygon(poly: np.ndarray, res: int, sigma: float) -> np.ndarray:
     """0.5 erfc(signed distance / (sqrt(2) sigma)): a polygon's step edge blurred by a
     Gaussian of sigma (UV units, at least half a texel). Computed in its bounding box only."""
     sigma = max(sigma, 0.5 / res)
@@ -303,15 +305,15 @@ def face_regions(layout: FaceLayout, res: int | None = None) -> dict[str, np.nda
     r: dict[str, np.ndarray] = {}
     px = max(0.008 * fw * res, 0.5)
     r["face"] = np.clip(gaussian_filter(lay.face_mask.astype(np.float32), px), 0.0, 1.0)
-    r["lips_outer"] = _soft_polygon(lm[48:60], res, 0.004 * fw)
-    r["mouth"] = _soft_polygon(lm[60:68], res, 0.002 * fw)
+    r["lips_outer"] = soft_polygon(lm[48:60], res, 0.004 * fw)
+    r["mouth"] = soft_polygon(lm[60:68], res, 0.002 * fw)
     r["lips"] = np.clip(r["lips_outer"] - r["mouth"], 0.0, 1.0)
     r["brows"] = np.maximum(
-        _soft_polygon(_brow_polygon(lm[17:22], eye_w, lm[27, 0]), res, 0.006 * fw),
-        _soft_polygon(_brow_polygon(lm[22:27], eye_w, lm[27, 0]), res, 0.006 * fw),
+        soft_polygon(brow_polygon(lm[17:22], eye_w, lm[27, 0]), res, 0.006 * fw),
+        soft_polygon(brow_polygon(lm[22:27], eye_w, lm[27, 0]), res, 0.006 * fw),
     )
     r["eyes"] = np.maximum(
-        _soft_polygon(lm[36:42], res, 0.003 * fw), _soft_polygon(lm[42:48], res, 0.003 * fw)
+        soft_polygon(lm[36:42], res, 0.003 * fw), soft_polygon(lm[42:48], res, 0.003 * fw)
     )
     r["eye_surround"] = np.zeros((res, res), np.float32)
     r["cheeks"] = np.zeros((res, res), np.float32)
@@ -323,7 +325,7 @@ def face_regions(layout: FaceLayout, res: int | None = None) -> dict[str, np.nda
         )
         cheek = np.array([c[0], 0.5 * (eye[:, 1].min() + nose_bottom) - 0.02 * fw])
         r["cheeks"] = np.maximum(r["cheeks"], _blob(cheek, 0.55 * eye_w, 0.5 * eye_w, res))
-    r["nose"] = _soft_polygon(_nose_polygon(lm), res, 0.01 * fw)
+    r["nose"] = soft_polygon(_nose_polygon(lm), res, 0.01 * fw)
     brow_top = lm[17:27, 1].max()
     # Above the brows, up to about 0.45 face widths (the hairline) and within the temples, so
     # that a face mask that covers the scalp does not make the whole head "forehead".
@@ -339,8 +341,8 @@ def face_regions(layout: FaceLayout, res: int | None = None) -> dict[str, np.nda
     chin = np.array([lm[8, 0], 0.5 * (lm[57, 1] + lm[8, 1])])
     mouth_w = np.linalg.norm(lm[54] - lm[48])
     r["chin"] = _blob(chin, 0.45 * mouth_w, 0.22 * mouth_w, res)
-    lips_wide = _soft_polygon(lm[48:60], res, 0.012 * fw)
-    r["beard"] = _soft_polygon(_beard_polygon(lm), res, 0.02 * fw) * (1.0 - lips_wide)
+    lips_wide = soft_polygon(lm[48:60], res, 0.012 * fw)
+    r["beard"] = soft_polygon(_beard_polygon(lm), res, 0.02 * fw) * (1.0 - lips_wide)
     feature = np.maximum.reduce([r["lips_outer"], r["brows"], r["eyes"]])
     r["skin"] = r["face"] * (1.0 - feature)
     for name in ("eye_surround", "cheeks", "nose", "chin", "beard"):
@@ -350,7 +352,7 @@ def face_regions(layout: FaceLayout, res: int | None = None) -> dict[str, np.nda
     return r
 
 
-def _brow_polygon(brow: np.ndarray, eye_w: float, mid_u: float) -> np.ndarray:
+def brow_polygon(brow: np.ndarray, eye_w: float, mid_u: float) -> np.ndarray:
     """A brow band around its 5 landmarks, thin at the tail, widest near the head."""
     up = np.array([0.12, 0.18, 0.2, 0.2, 0.18]) * eye_w
     down = np.array([0.06, 0.1, 0.12, 0.13, 0.14]) * eye_w

@@ -23,9 +23,12 @@ way before rendering. Here (:func:`match_skin_tone`):
    that is hair, :attr:`datagen.reflectance.Reflectance.hair_cover`), steps 2-3 use the skin
    only (the base is low-passed over skin texels, weighted by 1 - hair, and the distributions
    are those of texels under half hair), and the hair's share of each texel is composited
-   back in linear sRGB: ``out = (1 - hair) * re-toned + hair * original``. Without this, a
-   brow re-toned from dark to light skin would become the lighter tone plus its detail, gone
-   grey: grey-blue brows and stubble instead of dark-brown hair.
+   back in linear sRGB: ``out = (1 - hair) * re-toned skin + hair * hair colour``, the hair
+   colour recovered from the texel as ``(original - (1 - hair) * old skin base) / hair``.
+   Without this, a brow re-toned from dark to light skin would become the lighter tone plus
+   its detail, gone grey: grey-blue brows and stubble instead of dark-brown hair; and keeping
+   the original texel's hair share alone keeps its old skin share too (a partly covered brow
+   re-toned from light to dark skin turns lighter than the skin around it).
 
 The target is either another albedo map with its own mask (:class:`ToneReference`) or a
 biophysical skin tone (melanin, haemoglobin) from :mod:`datagen.skin_spectral`, which
@@ -234,7 +237,15 @@ def match_skin_tone(
     weight = _feather(mask, feather)[..., None]
     out = lab_to_linear_srgb(lab + weight * (matched - base))
     if hair is not None:
-        out = (1.0 - cover[..., None]) * out + cover[..., None] * albedo
+        # A texel of cover c is (1 - c) skin + c hair. The skin under it is taken as the
+        # base (low-pass) skin colour, so the hair's own colour is recovered from the texel
+        # and composited over the re-toned skin: keeping the old texel instead would keep its
+        # old skin share, and brows re-toned from light to dark skin would turn light.
+        c = cover[..., None]
+        old_skin = lab_to_linear_srgb(base).astype(np.float64)
+        new_skin = lab_to_linear_srgb(base + weight * (matched - base)).astype(np.float64)
+        hair_rgb = np.clip((albedo - (1.0 - c) * old_skin) / np.maximum(c, 1e-6), 0.0, 1.0)
+        out = np.where(c > 0.02, (1.0 - c) * new_skin + c * hair_rgb, out)
     out = np.where(mask[..., None], np.clip(out, 0.0, 1.0).astype(np.float32), albedo)
     return ToneMatch(out, ita_degrees(albedo, mask), ita_degrees(out, mask))
 

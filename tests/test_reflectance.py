@@ -197,12 +197,16 @@ def test_layout_from_a_face_model_like_object() -> None:
 
 def test_lips_and_mouth_line_show_at_64_texels() -> None:
     """At the model's resolution the lips differ from the skin around them at every tone."""
+    from scipy.ndimage import binary_dilation
+
     from datagen.skin_spectral import linear_srgb_to_lab
 
     layout = FaceLayout.synthetic(64)
     reg = face_regions(layout)
     lips = reg["lips"] > 0.5
-    skin = (reg["skin"] > 0.9) & (reg["cheeks"] < 0.3) & (reg["nose"] < 0.2)
+    # The skin around them: within 4 texels of the lips, off the nose.
+    around = binary_dilation(lips, iterations=4)
+    skin = around & (reg["skin"] > 0.9) & (reg["nose"] < 0.2)
     contrast = []
     for seed in range(12):
         lab = linear_srgb_to_lab(generate_reflectance(layout, 64, seed).diffuse_albedo)

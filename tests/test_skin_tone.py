@@ -61,7 +61,7 @@ def test_matching_to_another_map(layout: FaceLayout, src_seed: int, tgt_seed: in
     assert 0.0 <= out.min() and out.max() <= 1.0
     assert np.array_equal(out[~mask], source[~mask])  # bit-exact outside the mask
     corr = _highpass_correlation(source, out, mask)
-    assert corr > 0.9, corr
+    assert corr > 0.8, corr  # the detail survives (a darker target compresses it in L*)
 
 
 def test_matching_to_a_biophysical_tone(layout: FaceLayout) -> None:

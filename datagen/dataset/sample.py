@@ -66,11 +66,12 @@ def _baker(subject: Subject, raster, env: np.ndarray, max_depth: int):
 def make_subject(cfg: RenderUVConfig, index: int, name: str, folders: dict[str, Path]):
     """The subject's mesh and maps, after skin-tone augmentation, and its record."""
     from datagen.skin_spectral import ita_degrees
-    from datagen.skin_tone import match_skin_tone, sample_target_tone
+    from datagen.skin_tone import ToneReference, match_skin_tone, sample_target_tone
     from datagen.uv_raster import rasterize_uv
 
     record: dict = {"name": name}
     hair = None  # the hair cover of the diffuse albedo, where known
+    face = None
     if name in folders:
         subject = byo_subject(folders[name], cfg.res)
         record["source"] = str(folders[name])
@@ -100,7 +101,11 @@ def make_subject(cfg: RenderUVConfig, index: int, name: str, folders: dict[str, 
         # Re-tone all of the head's skin (every covered texel), not only the face region:
         # the albedo map is learnt over the whole layout, and a seam at the face-mask edge
         # would be learnt with it. Brows and stubble keep their hair colour (hair=).
-        match = match_skin_tone(subject.diffuse_albedo, raster.covered, target, hair=hair)
+        reference = target
+        if face is not None:  # the same face at the target tone: it keeps its own spread
+            albedo = _face_generator(cfg.res).retone(face, target.melanin, target.haemoglobin)
+            reference = ToneReference(albedo, raster.covered)
+        match = match_skin_tone(subject.diffuse_albedo, raster.covered, reference, hair=hair)
         subject.diffuse_albedo = np.clip(match.albedo, 0.0, 1.0).astype(np.float32)
         ita_after = float(ita_degrees(subject.diffuse_albedo, face_mask))
     record.update(
