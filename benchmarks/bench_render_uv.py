@@ -31,7 +31,8 @@ from datagen.uv_bake import BakeSettings, UVBaker
 from envmaps.io import list_envmaps, read_envmap
 
 from pathlib import Path
-cfg = RenderUVConfig(out=Path({out!r}), num_subjects={subjects}, per_subject={per}, res={res})
+cfg = RenderUVConfig(out=Path({out!r}), num_subjects={subjects}, per_subject={per}, res={res},
+                     generated_envmaps=0)
 t0 = time.perf_counter()
 summary = run(cfg, progress=False)
 total = time.perf_counter() - t0

@@ -8,13 +8,18 @@ histogram matching is applied to a subject's ``Ad`` with probability ``--augment
 Layout of ``--out`` (see docs/dataset_format.md):
 
     config.json                 the resolved config (written first; resuming checks it)
+    envmaps_generated/          the --generated-envmaps maps, made first (README, contact sheet)
     samples/<id>/               texture.exr, diffuse_albedo.exr, specular_albedo.exr,
                                 normals.exr, face_mask.png, record.json
     packed/<split>.npy          float16 (N, H, W, 10) in model space, + <split>_face_mask.npy
     manifest.json               written last, only once every sample exists
 
 Splits are fixed here, by subject and by environment map (the test split is lit only by maps
-that no training sample uses). Every random draw comes from a generator seeded by
+that no training sample uses). By default the command first makes ``--generated-envmaps`` random
+maps of the four lighting families (``envmaps.generate --random``): train and val are lit by
+their shares and by ``--envmaps``' train and val maps, test by held-out generated maps only, and
+a fourth split, ``test_named``, lights the test subjects again with ``--envmaps``' test maps
+(an out-of-family test set). Every random draw comes from a generator seeded by
 ``(--seed, what, subject, sample)``, so a sample's bytes do not depend on ``--shard`` or
 ``--workers``, on the order of work, or on interruptions. A sample folder is written under a
 temporary name and renamed when complete; a run killed at any moment and started again skips
@@ -29,6 +34,7 @@ and ``main``; the parts live in :mod:`datagen.dataset` (plan, inputs, sample, pa
 from __future__ import annotations
 
 import ast
+import dataclasses
 import importlib.util
 import json
 import math
@@ -43,7 +49,12 @@ import tyro
 from tqdm import tqdm
 
 from datagen.dataset.config import DatasetError, RenderUVConfig
-from datagen.dataset.inputs import head_front, load_all_envmaps, subject_names
+from datagen.dataset.inputs import (
+    head_front,
+    load_all_envmaps,
+    make_generated_envmaps,
+    subject_names,
+)
 from datagen.dataset.pack import SCHEMA_VERSION, merge
 from datagen.dataset.plan import SamplePlan, plan_dataset
 from datagen.dataset.sample import (
@@ -91,6 +102,15 @@ def validate_config(cfg: RenderUVConfig) -> None:
         )
     if split[0] <= 0:
         raise DatasetError("--split: the train fraction must be positive")
+    if isinstance(cfg.generated_envmaps, bool) or cfg.generated_envmaps < 0:
+        raise DatasetError(f"--generated-envmaps must be 0 or more, got {cfg.generated_envmaps}")
+    if cfg.generated_envmaps > 0:
+        _positive_int("per_subject_named", cfg.per_subject_named)
+        gres = cfg.generated_envmap_res
+        if isinstance(gres, bool) or gres < 16 or gres % 4:
+            raise DatasetError(
+                f"--generated-envmap-res must be a multiple of 4 and at least 16, got {gres}"
+            )
     lo, hi = cfg.exposure_ev
     if not lo <= hi:
         raise DatasetError(f"--exposure-ev needs low <= high, got {cfg.exposure_ev}")
@@ -242,14 +262,16 @@ def run(cfg: RenderUVConfig, progress: bool = True) -> dict:
     validate_config(cfg)
     if cfg.variant:
         os.environ["RELIGHTIFY_MITSUBA_VARIANT"] = cfg.variant
-    envmaps, train_only = load_all_envmaps(cfg)
+    load_all_envmaps(dataclasses.replace(cfg, generated_envmaps=0))  # the given maps first
     names, folders = subject_names(cfg)
-    shared = sorted(set(envmaps) - set(train_only))
-    plan = plan_dataset(cfg, names, shared, train_only)
     _check_camera(cfg, folders)
     _check_out(cfg)
+    # Inputs are valid: from here on the folder is written (the generated maps first).
+    make_generated_envmaps(cfg, progress=progress)
+    envmaps, train_only, generated = load_all_envmaps(cfg)
+    shared = sorted(set(envmaps) - set(train_only) - set(generated))
+    plan = plan_dataset(cfg, names, shared, train_only, generated)
     _warn_map_reuse(cfg, plan)
-    # Inputs are valid: from here on the folder is written.
     cfg.out.mkdir(parents=True, exist_ok=True)
     (cfg.out / "samples").mkdir(exist_ok=True)
     if not (cfg.out / "config.json").is_file():

@@ -24,7 +24,8 @@ way before rendering. Here (:func:`match_skin_tone`):
    only (the base is low-passed over skin texels, weighted by 1 - hair, and the distributions
    are those of texels under half hair), and the hair's share of each texel is composited
    back in linear sRGB: ``out = (1 - hair) * re-toned skin + hair * hair colour``, the hair
-   colour recovered from the texel as ``(original - (1 - hair) * old skin base) / hair``.
+   colour recovered from the texel as ``(original - (1 - hair) * old skin) / hair``, the old
+   skin and its new tone taken from the bare skin around (a wider low-pass of it).
    Without this, a brow re-toned from dark to light skin would become the lighter tone plus
    its detail, gone grey: grey-blue brows and stubble instead of dark-brown hair; and keeping
    the original texel's hair share alone keeps its old skin share too (a partly covered brow
@@ -241,9 +242,16 @@ def match_skin_tone(
         # base (low-pass) skin colour, so the hair's own colour is recovered from the texel
         # and composited over the re-toned skin: keeping the old texel instead would keep its
         # old skin share, and brows re-toned from light to dark skin would turn light.
+        # The skin under the hair and its new tone: the bare skin around (cover < 5 %),
+        # low-passed 3x wider so that it reaches into a brow, and the shift it was given.
         c = cover[..., None]
-        old_skin = lab_to_linear_srgb(base).astype(np.float64)
-        new_skin = lab_to_linear_srgb(base + weight * (matched - base)).astype(np.float64)
+        bare = mask & (cover < 0.05)
+        if not bare.any():
+            bare = skin
+        skin_base = _masked_lowpass(lab, bare, 3.0 * sigma)
+        shift = _masked_lowpass(matched - base, bare, 3.0 * sigma)
+        old_skin = lab_to_linear_srgb(skin_base).astype(np.float64)
+        new_skin = lab_to_linear_srgb(skin_base + weight * shift).astype(np.float64)
         hair_rgb = np.clip((albedo - (1.0 - c) * old_skin) / np.maximum(c, 1e-6), 0.0, 1.0)
         out = np.where(c > 0.02, (1.0 - c) * new_skin + c * hair_rgb, out)
     out = np.where(mask[..., None], np.clip(out, 0.0, 1.0).astype(np.float32), albedo)

@@ -441,9 +441,10 @@ Generated with: `{config}`
 """
 
 
-def generate(config: GenerateConfig) -> list[MapRecord]:
+def generate(config: GenerateConfig, progress: str | None = None) -> list[MapRecord]:
     """Write every map of :func:`default_specs` (of :func:`random_specs` with ``--random``),
-    plus the contact sheet and README."""
+    plus the contact sheet and README. progress: a progress bar of that title instead of a
+    line per map."""
     if config.res < 16 or config.res % 4:
         raise ValueError(f"--res must be a multiple of 4 and at least 16, got {config.res}")
     if config.random < 0:
@@ -453,6 +454,10 @@ def generate(config: GenerateConfig) -> list[MapRecord]:
     height = config.res // 2
     records, thumbnails = [], []
     specs = random_specs(config.random, config.seed) if config.random else default_specs()
+    if progress is not None:
+        from tqdm import tqdm
+
+        specs = tqdm(specs, desc=progress, unit="map", dynamic_ncols=True)
     for spec in specs:
         envmap, extra = spec.build(height, map_rng(config.seed, spec.name))
         write_envmap(out / f"{spec.name}.exr", envmap, half=True)
@@ -468,7 +473,8 @@ def generate(config: GenerateConfig) -> list[MapRecord]:
             )
         )
         thumbnails.append((spec.name, stored))
-        print(f"{spec.name}.exr  mean {records[-1].mean_radiance:.4g}  max {stored.max():.4g}")
+        if progress is None:
+            print(f"{spec.name}.exr  mean {records[-1].mean_radiance:.4g}  max {stored.max():.4g}")
     if config.contact_sheet:  # a random set's sheet shows its first 32 maps
         write_contact_sheet(out / "contact_sheet.png", thumbnails[:32])
     if config.readme:

@@ -21,7 +21,7 @@ from uvmaps.image_io import write_exr
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--num-subjects", "5", "--per-subject", "2", "--res", "16", "--spp", "2",
-        "--max-depth", "2"]  # fmt: skip
+        "--max-depth", "2", "--generated-envmaps", "0"]  # fmt: skip
 
 
 @pytest.fixture(scope="module")

@@ -37,7 +37,7 @@ def tiny_data(tmp_path_factory) -> Path:
     subprocess.run(
         [sys.executable, "-m", "datagen.render_uv", "--envmaps", str(ROOT / "envmaps"), "--out",
          str(out), "--num-subjects", "4", "--per-subject", "1", "--res", "64", "--spp", "2",
-         "--max-depth", "2", "--split", "0.5", "0.25", "0.25"],
+         "--max-depth", "2", "--split", "0.5", "0.25", "0.25", "--generated-envmaps", "0"],
         check=True, capture_output=True, cwd=ROOT,
     )  # fmt: skip
     return out

@@ -229,3 +229,71 @@ def test_smooth_mask_rounds_zigzags_and_keeps_straight_edges() -> None:
     assert mask[45, 10] and not mask[55, 10]  # the straight bottom edge stays at row 50
     with pytest.raises(ValueError):
         smooth_mask(fine, 60)
+
+
+def test_mirror_points_correlate_as_the_left_right_correlation_says() -> None:
+    """A paired field of white noise: unit variance and correlation LEFT_RIGHT_CORRELATION
+    between a texel and its mirror texel (closed form of the mix)."""
+    from datagen.reflectance import LEFT_RIGHT_CORRELATION, _paired
+
+    field = _paired(np.random.default_rng(0), lambda g: g.standard_normal((128, 128)))
+    left, right = field[:, :64].ravel(), field[:, ::-1][:, :64].ravel()
+    assert field.std() == pytest.approx(1.0, abs=0.02)
+    assert np.corrcoef(left, right)[0, 1] == pytest.approx(LEFT_RIGHT_CORRELATION, abs=0.03)
+
+
+def test_parameters_are_correlated_as_faces_are() -> None:
+    """Over 400 subjects: beards only on men, and on most of them; age drives greying,
+    the nasolabial and forehead lines, eye bags and sun spots; oil falls with age."""
+    params = [sample_params(seed) for seed in range(400)]
+    age = np.array([p.age_years for p in params])
+    male = np.array([p.sex == "male" for p in params])
+    beard = np.array([p.beard_style != "none" for p in params])
+    assert 0.4 < male.mean() < 0.6
+    assert not beard[~male].any() and beard[male].mean() > 0.8
+
+    def corr(field: str) -> float:
+        return float(np.corrcoef(age, [getattr(p, field) for p in params])[0, 1])
+
+    for field in ("grey", "nasolabial", "forehead_lines", "eye_bags", "sun_spots"):
+        assert corr(field) > 0.3, (field, corr(field))
+    assert corr("specular") < -0.2
+
+
+def test_a_map_is_its_finer_version_seen_at_the_coarser_resolution() -> None:
+    """The 64-texel maps are made at 256 and area-filtered: they equal the 256-texel maps of
+    the same seed (the same working resolution, so the same draws) area-filtered to 64, the
+    normals as renormalised mean vectors; and that filter drops what a 64-texel map cannot
+    hold (the 256 map's normals vary far more between neighbouring texels)."""
+    from datagen.reflectance import _area_filter, working_resolution
+
+    assert working_resolution(64) == working_resolution(256) == 256
+    layout = FaceLayout.synthetic(256)
+    fine = generate_reflectance(layout, 256, 21)
+    coarse = generate_reflectance(layout, 64, 21)
+    np.testing.assert_allclose(
+        coarse.diffuse_albedo, np.clip(_area_filter(fine.diffuse_albedo, 4), 0, 1), atol=1e-6
+    )
+    n = _area_filter(fine.normals, 4)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    np.testing.assert_allclose(coarse.normals, n, atol=1e-6)
+
+    def step(x: np.ndarray) -> float:  # RMS difference of horizontal neighbours
+        return float(np.sqrt(np.mean((x[:, 1:] - x[:, :-1]) ** 2)))
+
+    assert step(fine.normals) > 2.0 * step(coarse.normals)
+
+
+def test_the_same_face_at_another_tone_is_a_round_trip_at_its_own_tone() -> None:
+    """FaceGenerator.retone repeats every draw of a face's maps: at the face's own melanin
+    and haemoglobin it gives back its albedo bit for bit; at a darker tone it is darker."""
+    from datagen.default_faces import FaceGenerator
+
+    gen = FaceGenerator(32)
+    face = gen.generate(np.random.default_rng(4))
+    p = face.reflectance.params
+    same = gen.retone(face, p.melanin, p.haemoglobin)
+    np.testing.assert_array_equal(same, face.subject.diffuse_albedo)
+    darker = gen.retone(face, min(0.45, 3 * p.melanin), p.haemoglobin)
+    mask = gen.layout.face_mask
+    assert darker[mask].mean() < 0.8 * same[mask].mean()

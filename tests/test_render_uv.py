@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import tyro
 
 from datagen.render_uv import RenderUVConfig, main, run
 from envmaps.io import list_envmaps
@@ -20,7 +21,7 @@ from uvmaps.image_io import read_exr, write_exr
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--num-subjects", "5", "--per-subject", "2", "--res", "16", "--spp", "2",
-        "--max-depth", "2"]  # fmt: skip
+        "--max-depth", "2", "--generated-envmaps", "0"]  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -295,3 +296,69 @@ def test_train_envmaps_light_training_samples_only(
                           capture_output=True, text=True, timeout=120)  # fmt: skip
     assert proc.returncode == 2 and name in proc.stderr, proc.stderr
     assert not (tmp_path / "no").exists()
+
+
+def test_generated_lighting_splits_by_family_and_keeps_named_maps_as_their_own_test_split() -> None:
+    """With generated maps, the test split is lit by held-out generated maps of every family
+    only, train and val never see them, and the shipped test maps light the same test subjects
+    again in test_named (per_subject_named samples each, numbered after the test samples)."""
+    from datagen.dataset.plan import NAMED_TEST, plan_dataset
+    from envmaps import envmap_family
+    from envmaps.generate import random_specs
+
+    named = [p.name for p in list_envmaps(ROOT / "envmaps")]
+    generated = [f"{spec.name}.exr" for spec in random_specs(60)]
+    subjects = [f"s{i:02d}" for i in range(20)]
+    cfg = RenderUVConfig(per_subject=3, per_subject_named=2)
+    plan = plan_dataset(cfg, subjects, named, generated=generated)
+    alone = plan_dataset(cfg, subjects, named).envmap_split
+    split = plan.envmap_split
+    assert set(split["test"]) <= set(generated)
+    assert {envmap_family(n) for n in split["test"]} == {envmap_family(n) for n in named}
+    assert split[NAMED_TEST] == alone["test"]
+    seen = set(split["train"]) | set(split["val"])
+    assert not seen & set(split["test"]) and not seen & set(split[NAMED_TEST])
+    assert (
+        set(alone["train"]) <= set(split["train"]) and set(generated) - set(split["test"]) <= seen
+    )
+    test_subjects = {s for s, sp in plan.subject_split.items() if sp == "test"}
+    for name in test_subjects:
+        mine = [s for s in plan.samples if s.subject == name]
+        assert [s.split for s in mine] == ["test"] * 3 + [NAMED_TEST] * 2
+        assert [s.id for s in mine] == [f"{name}_{k:02d}" for k in range(5)]
+        assert all(s.envmap in split[s.split] for s in mine)
+    others = [s for s in plan.samples if s.subject not in test_subjects]
+    assert all(s.split != NAMED_TEST for s in others)
+
+
+def test_the_command_makes_its_generated_maps_once_and_packs_the_named_test_split(
+    envdir: Path, tmp_path: Path
+) -> None:
+    """--generated-envmaps N: the maps are made into OUT/envmaps_generated (with a stamp),
+    reused by a second run, refused when the stamp differs; the manifest and packed arrays hold
+    the test_named split of the test subjects."""
+    out = tmp_path / "ds"
+    small = ["--generated-envmaps", "12", "--generated-envmap-res", "32"]
+    args = ["--envmaps", str(envdir), "--out", str(out), *TINY[:-2], *small]
+    assert main(args) == 0
+    folder = out / "envmaps_generated"
+    maps = sorted(p.name for p in folder.glob("*.exr"))
+    assert len(maps) == 12 and json.loads((folder / "generated.json").read_text())["random"] == 12
+    manifest = json.loads((out / "manifest.json").read_text())
+    splits = manifest["splits"]
+    assert set(splits["test"]["envmaps"]) <= set(maps)
+    assert splits["test_named"]["subjects"] == splits["test"]["subjects"]
+    assert not set(splits["test_named"]["envmaps"]) & set(maps)
+    packed = manifest["packed"]["splits"]["test_named"]
+    ids = [r["id"] for r in manifest["samples"] if r["split"] == "test_named"]
+    assert packed["ids"] == ids and np.load(out / packed["data"]).shape[0] == len(ids) > 0
+    stamp = (folder / "generated.json").stat().st_mtime_ns
+    assert main(args) == 0  # resumes: nothing made again
+    assert (folder / "generated.json").stat().st_mtime_ns == stamp
+    from datagen.dataset.config import DatasetError
+    from datagen.dataset.inputs import make_generated_envmaps
+
+    cfg = tyro.cli(RenderUVConfig, args=[*args[:-4], "--generated-envmaps", "13",
+                                         "--generated-envmap-res", "32"])  # fmt: skip
+    with pytest.raises(DatasetError, match="envmaps_generated: holds maps made with"):
+        make_generated_envmaps(cfg, progress=False)

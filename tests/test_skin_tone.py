@@ -155,3 +155,30 @@ def test_retoning_dark_to_light_keeps_brows_and_stubble_hair_coloured() -> None:
     np.testing.assert_array_equal(aware.albedo[full & mask], r.diffuse_albedo[full & mask])
     none = match_skin_tone(r.diffuse_albedo, mask, light, hair=np.zeros_like(hair))
     np.testing.assert_allclose(none.albedo, plain.albedo, atol=1e-6)
+
+
+def test_a_partly_haired_texel_re_toned_dark_keeps_its_hair_and_takes_the_new_skin() -> None:
+    """A texel half covered by dark hair over light skin, re-toned to a dark tone: the result
+    is half the new skin and half the hair (the hair colour recovered from the texel), so it
+    stays darker than the new skin around it instead of keeping its old light-skin share."""
+    res = 32
+    light = SkinTone(0.03, 0.02)
+    skin = np.broadcast_to(lut_rgb(light.melanin, light.haemoglobin), (res, res, 3)).copy()
+    hair_rgb = np.array([0.03, 0.02, 0.015])
+    cover = np.zeros((res, res))
+    cover[12:20, 8:24] = 0.5
+    albedo = ((1 - cover[..., None]) * skin + cover[..., None] * hair_rgb).astype(np.float32)
+    mask = np.ones((res, res), bool)
+    dark = SkinTone(0.35, 0.02)
+    out = match_skin_tone(
+        albedo,
+        mask,
+        ToneReference(
+            np.broadcast_to(lut_rgb(dark.melanin, dark.haemoglobin), (res, res, 3)).copy(), mask
+        ),
+        hair=cover,
+    ).albedo
+    new_skin = out[4, 4]
+    expected = 0.5 * new_skin + 0.5 * hair_rgb
+    np.testing.assert_allclose(out[16, 16], expected, atol=0.01)
+    assert out[16, 16].sum() < new_skin.sum()

@@ -56,6 +56,17 @@ class RenderUVConfig:
     """Mitsuba variant override, e.g. llvm_ad_rgb or cuda_ad_rgb (default: automatic)."""
     camera_distance: float = 0.6
     """Distance of the frontal camera for --view camera, metres."""
+    generated_envmaps: int = 250
+    """Random maps of the four lighting families (``envmaps.generate --random N``, seeded by
+    --seed) that this command makes into OUT/envmaps_generated/ and splits by family as
+    --split says: train samples are lit by the generated train maps and --envmaps' train maps,
+    val samples by the generated val maps and --envmaps' val maps, test samples by held-out
+    generated maps only; --envmaps' test maps light the test subjects again as a second,
+    out-of-family split, test_named. 0: --envmaps only (train, val and test split its maps)."""
+    generated_envmap_res: int = 128
+    """Width in texels of the generated maps (a multiple of 4; height half of it)."""
+    per_subject_named: int = 2
+    """Samples per test subject in the test_named split (with --generated-envmaps > 0)."""
     train_envmaps: Path | None = None
     """A second folder of maps that light training samples only (``python -m envmaps.generate
     --random N``): added to the train split's maps after --envmaps is split, so val and test
@@ -66,6 +77,8 @@ class RenderUVConfig:
         skip = {"shard", "workers", "variant", "out"}
         if self.train_envmaps is None:  # left out, so datasets made before keep their bytes
             skip.add("train_envmaps")
+        if self.generated_envmaps == 0:
+            skip |= {"generated_envmaps", "generated_envmap_res", "per_subject_named"}
         return {
             k: (str(v) if isinstance(v, Path) else list(v) if isinstance(v, tuple) else v)
             for k, v in dataclasses.asdict(self).items()

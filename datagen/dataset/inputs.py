@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -15,9 +18,11 @@ __all__ = [
     "MIN_MEAN_RADIANCE",
     "byo_subject",
     "envmap_file",
+    "generated_envmaps_folder",
     "head_front",
     "load_all_envmaps",
     "load_envmaps",
+    "make_generated_envmaps",
     "subject_names",
 ]
 
@@ -40,28 +45,92 @@ def load_envmaps(folder: Path) -> dict[str, np.ndarray]:
     return maps
 
 
-def load_all_envmaps(cfg: RenderUVConfig) -> tuple[dict[str, np.ndarray], list[str]]:
-    """The maps of --envmaps and of --train-envmaps (one dict), and the names of the latter."""
+GENERATED_FOLDER = "envmaps_generated"
+"""The folder (inside --out) of the maps --generated-envmaps makes."""
+_GENERATED_STAMP = "generated.json"
+
+
+def generated_envmaps_folder(cfg: RenderUVConfig) -> Path:
+    return Path(cfg.out) / GENERATED_FOLDER
+
+
+def make_generated_envmaps(cfg: RenderUVConfig, progress: bool = True) -> Path | None:
+    """Make (once) the --generated-envmaps maps in OUT/envmaps_generated/, seeded by --seed.
+
+    Written into a temporary folder and renamed when complete, with a stamp of what made them;
+    a folder whose stamp differs from the config is refused. Returns the folder (None with
+    --generated-envmaps 0)."""
+    if cfg.generated_envmaps == 0:
+        return None
+    from envmaps.generate import GenerateConfig, generate
+
+    folder = generated_envmaps_folder(cfg)
+    want = {"random": cfg.generated_envmaps, "res": cfg.generated_envmap_res, "seed": cfg.seed}
+    stamp = folder / _GENERATED_STAMP
+    if folder.exists():
+        try:
+            have = json.loads(stamp.read_text())
+        except (OSError, ValueError):
+            have = None
+        if have != want:
+            raise DatasetError(
+                f"{folder}: holds maps made with {have}, not {want} (--generated-envmaps, "
+                "--generated-envmap-res, --seed); remove the folder or use another --out"
+            )
+        return folder
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = folder.parent / f".tmp-{GENERATED_FOLDER}-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    config = GenerateConfig(out=tmp, res=cfg.generated_envmap_res, seed=cfg.seed,
+                            random=cfg.generated_envmaps)  # fmt: skip
+    generate(config, progress="envmaps" if progress else "")
+    (tmp / _GENERATED_STAMP).write_text(json.dumps(want))
+    try:
+        tmp.rename(folder)
+    except OSError:  # another shard finished first: keep its maps (the same bytes)
+        shutil.rmtree(tmp, ignore_errors=True)
+    return folder
+
+
+def load_all_envmaps(
+    cfg: RenderUVConfig,
+) -> tuple[dict[str, np.ndarray], list[str], list[str]]:
+    """The maps of --envmaps, --train-envmaps and the generated maps (one dict), the names of
+    the --train-envmaps maps and those of the generated maps."""
     maps = load_envmaps(cfg.envmaps)
-    if cfg.train_envmaps is None:
-        return maps, []
-    if Path(cfg.train_envmaps).resolve() == Path(cfg.envmaps).resolve():
-        raise DatasetError(f"--train-envmaps {cfg.train_envmaps} is the --envmaps folder")
-    extra = load_envmaps(cfg.train_envmaps)
-    both = sorted(set(maps) & set(extra))
-    if both:
-        raise DatasetError(
-            f"--train-envmaps {cfg.train_envmaps}: {len(both)} file name(s) also in --envmaps "
-            f"{cfg.envmaps} (first: {both[0]}); a sample names its map by file name"
-        )
-    return {**maps, **extra}, sorted(extra)
+    extra: dict[str, np.ndarray] = {}
+    if cfg.train_envmaps is not None:
+        if Path(cfg.train_envmaps).resolve() == Path(cfg.envmaps).resolve():
+            raise DatasetError(f"--train-envmaps {cfg.train_envmaps} is the --envmaps folder")
+        extra = load_envmaps(cfg.train_envmaps)
+        both = sorted(set(maps) & set(extra))
+        if both:
+            raise DatasetError(
+                f"--train-envmaps {cfg.train_envmaps}: {len(both)} file name(s) also in "
+                f"--envmaps {cfg.envmaps} (first: {both[0]}); a sample names its map by file name"
+            )
+    generated: dict[str, np.ndarray] = {}
+    if cfg.generated_envmaps > 0:
+        generated = load_envmaps(generated_envmaps_folder(cfg))
+        both = sorted(set(generated) & (set(maps) | set(extra)))
+        if both:
+            raise DatasetError(
+                f"{generated_envmaps_folder(cfg)}: {len(both)} generated map name(s) also in "
+                f"--envmaps or --train-envmaps (first: {both[0]}); rename those files"
+            )
+    return {**maps, **extra, **generated}, sorted(extra), sorted(generated)
 
 
 def envmap_file(cfg: RenderUVConfig, name: str) -> Path:
-    """The file of the map a sample names: in --envmaps, else in --train-envmaps."""
+    """The file of the map a sample names: in --envmaps, else in --train-envmaps, else among
+    the generated maps."""
     path = Path(cfg.envmaps) / name
-    if cfg.train_envmaps is not None and not path.is_file():
+    if path.is_file():
+        return path
+    if cfg.train_envmaps is not None and (Path(cfg.train_envmaps) / name).is_file():
         return Path(cfg.train_envmaps) / name
+    if cfg.generated_envmaps > 0:
+        return generated_envmaps_folder(cfg) / name
     return path
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from datagen.dataset.config import RenderUVConfig
-from datagen.dataset.plan import SPLITS, Plan
+from datagen.dataset.plan import NAMED_TEST, SAMPLE_SPLITS, Plan
 from datagen.dataset.sample import is_done, sample_dir
 from uvmaps.conventions import (
     CAMERA_GAIN,
@@ -64,7 +64,7 @@ def merge(cfg: RenderUVConfig, plan: Plan) -> dict | None:
         records.append(json.loads((folder / "record.json").read_text()))
         subjects.setdefault(s.subject, json.loads((folder / "subject.json").read_text()))
     packed_info = {}
-    for split in SPLITS:
+    for split in SAMPLE_SPLITS:
         ids = [r for r in records if r["split"] == split]
         if not ids:
             continue
@@ -97,10 +97,15 @@ def merge(cfg: RenderUVConfig, plan: Plan) -> dict | None:
         },
         "splits": {
             split: {
-                "subjects": sorted(s for s, sp in plan.subject_split.items() if sp == split),
+                "subjects": sorted(
+                    s
+                    for s, sp in plan.subject_split.items()
+                    if sp == ("test" if split == NAMED_TEST else split)
+                ),
                 "envmaps": plan.envmap_split[split],
             }
-            for split in SPLITS
+            for split in SAMPLE_SPLITS
+            if split in plan.envmap_split
         },
         "envmaps_shared_between_splits": plan.envmaps_shared,
         "subjects": [subjects[name] for name in plan.subjects],

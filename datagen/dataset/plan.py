@@ -14,11 +14,16 @@ from datagen.dataset.config import RenderUVConfig
 from envmaps import envmap_family
 from envmaps.latlong import sample_exposure, sample_rotation
 
-__all__ = ["SPLITS", "Plan", "SamplePlan", "plan_dataset", "rng"]
+__all__ = ["NAMED_TEST", "SAMPLE_SPLITS", "SPLITS", "Plan", "SamplePlan", "plan_dataset", "rng"]
 
 SPLITS = ("train", "val", "test")
+"""The splits of subjects (and of each set of environment maps)."""
+NAMED_TEST = "test_named"
+"""The test subjects again, lit by --envmaps' test maps, when the main lighting is generated."""
+SAMPLE_SPLITS = (*SPLITS, NAMED_TEST)
+"""The splits of samples (packed arrays and manifest), in that order."""
 # Streams of the seed tree: (seed, stream, subject, sample).
-FACE, SPLIT_SUBJECTS, SPLIT_ENVMAPS, SAMPLE, SKIN, BAKE = range(6)
+FACE, SPLIT_SUBJECTS, SPLIT_ENVMAPS, SAMPLE, SKIN, BAKE, SPLIT_GENERATED = range(7)
 
 
 @dataclass
@@ -96,12 +101,19 @@ def _assign_by_family(names: list[str], fractions, rng: np.random.Generator) -> 
 
 
 def plan_dataset(
-    cfg: RenderUVConfig, subjects: list[str], envmaps: list[str], train_only: list[str] = ()
+    cfg: RenderUVConfig,
+    subjects: list[str],
+    envmaps: list[str],
+    train_only: list[str] = (),
+    generated: list[str] = (),
 ) -> Plan:
     """Splits and every sample's envmap, rotation, exposure and seed: a pure function.
 
     ``envmaps`` are split between train, val and test; ``train_only`` maps (--train-envmaps)
-    join the train split's afterwards, so that val and test samples do not change with them."""
+    join the train split's afterwards, so that val and test samples do not change with them.
+    ``generated`` maps (--generated-envmaps) are split by family on their own: their train and
+    val shares join those of ``envmaps``, their test share is the test split's lighting, and
+    the test share of ``envmaps`` lights the test subjects' NAMED_TEST samples."""
     by_split = _assign(subjects, cfg.split, rng(cfg.seed, SPLIT_SUBJECTS))
     subject_split = {s: split for split, names in by_split.items() for s in names}
     assign = _assign_by_family if cfg.split_envmaps == "family" else _assign
@@ -111,18 +123,31 @@ def plan_dataset(
         env_split = {s: sorted(envmaps) for s in SPLITS}
     if train_only:
         env_split["train"] = sorted([*env_split["train"], *train_only])
+    if generated:
+        gen_split = _assign_by_family(list(generated), cfg.split, rng(cfg.seed, SPLIT_GENERATED))
+        env_split[NAMED_TEST] = env_split["test"]
+        env_split["test"] = gen_split["test"]
+        for split in ("train", "val"):
+            env_split[split] = sorted([*env_split[split], *gen_split[split]])
     plan = Plan(subjects, subject_split, env_split, shared)
     for si, name in enumerate(subjects):
         split = subject_split[name]
-        pool = env_split[split]
         stream = rng(cfg.seed, SAMPLE, si)
-        order = stream.permutation(len(pool))
-        for k in range(cfg.per_subject):
-            env = pool[order[k % len(pool)]]
-            rotation = sample_rotation(stream)
-            exposure = sample_exposure(stream, *cfg.exposure_ev)
-            seed = int(np.random.SeedSequence([cfg.seed, BAKE, si, k]).generate_state(1)[0])
-            plan.samples.append(
-                SamplePlan(f"{name}_{k:02d}", name, si, k, split, env, rotation, exposure, seed)
-            )
+        runs = [(split, cfg.per_subject)]
+        if split == "test" and NAMED_TEST in env_split:
+            runs.append((NAMED_TEST, cfg.per_subject_named))
+        k = 0
+        for sample_split, count in runs:
+            pool = env_split[sample_split]
+            order = stream.permutation(len(pool))
+            for j in range(count):
+                env = pool[order[j % len(pool)]]
+                rotation = sample_rotation(stream)
+                exposure = sample_exposure(stream, *cfg.exposure_ev)
+                seed = int(np.random.SeedSequence([cfg.seed, BAKE, si, k]).generate_state(1)[0])
+                plan.samples.append(
+                    SamplePlan(f"{name}_{k:02d}", name, si, k, sample_split, env, rotation,
+                               exposure, seed)
+                )  # fmt: skip
+                k += 1
     return plan
