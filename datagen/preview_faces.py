@@ -4,7 +4,11 @@ One row per subject: diffuse albedo (sRGB), specular albedo, normals ((n + 1) / 
 mask, the UV bake and a three-quarter camera render under a shipped environment map, with the
 subject's ITA and skin-tone class. ``--retone-ita`` first re-tones every face to one skin tone
 the way the dataset's skin-tone augmentation does (:func:`datagen.skin_tone.match_skin_tone`).
-Writes ``DIR/faces.png`` and ``DIR/faces.json`` (the subjects' parameters).
+Writes ``DIR/faces.png`` and ``DIR/faces.json`` (the subjects' parameters), and
+``DIR/faces_sheet.png``: four faces a row, each a 2 x 2 block (albedo, specular albedo /
+normals, render), labelled with sex, age, ITA and beard, then the unwrapped textures of the
+``--photos`` (folders of ``python -m relightify.reconstruct``: its ``texture.png`` where
+``known_mask.png`` says the photo saw the texel, grey elsewhere).
 """
 
 from __future__ import annotations
@@ -49,6 +53,66 @@ class PreviewFacesConfig:
     retone_ita: float | None = None
     """Re-tone every face to this ITA (degrees; haemoglobin 2 %) by histogram matching, as the
     dataset's skin-tone augmentation does; unset: the faces as generated."""
+    photos: tuple[Path, ...] = ()
+    """Reconstruction folders (``python -m relightify.reconstruct``) whose unwrapped textures
+    close the sheet, for comparison with the generated faces."""
+
+
+SHEET_COLUMNS = 4
+_UNSEEN = 0.5  # grey of the texels a photo did not see
+
+
+def _resize(image: np.ndarray, size: int) -> np.ndarray:
+    """Area-average (down) or nearest (up) an (H, W, C) image to (size, size, C)."""
+    h = image.shape[0]
+    if h % size == 0:
+        k = h // size
+        return image.reshape(size, k, size, k, -1).mean(axis=(1, 3))
+    idx = np.minimum((np.arange(size) + 0.5) * h / size, h - 1).astype(np.int64)
+    return image[np.ix_(idx, idx)]
+
+
+def photo_texture(folder: Path, size: int) -> np.ndarray:
+    """A reconstruction's unwrapped texture (size, size, 3) sRGB: its texture where the photo
+    saw the texel (known_mask.png), grey elsewhere."""
+    from uvmaps.image_io import read_png
+
+    for name in ("texture.png", "known_mask.png"):
+        if not (folder / name).is_file():
+            raise ValueError(f"{folder / name}: missing (a relightify.reconstruct folder?)")
+    texture = read_png(folder / "texture.png")[..., :3].astype(np.float64)
+    known = read_png(folder / "known_mask.png")[..., :1] > 0.5
+    if known.shape[:2] != texture.shape[:2]:
+        known = _resize(known.astype(np.float64), texture.shape[0]) > 0.5
+    shown = np.where(known, texture, _UNSEEN)
+    return np.clip(_resize(shown, size), 0.0, 1.0)
+
+
+def _mosaic(row: dict) -> np.ndarray:
+    grey = lambda x: np.repeat(np.clip(x, 0, 1)[..., None], 3, -1)  # noqa: E731
+    top = np.concatenate([row["ad"], grey(row["as"] / max(row["as"].max(), 1e-6))], 1)
+    bottom = np.concatenate([row["n"], row["render"]], 1)
+    return np.concatenate([top, bottom], 0)
+
+
+def _sheet(cfg: PreviewFacesConfig, rows: list[dict], records: list[dict]) -> Path:
+    cells = []
+    for row, rec in zip(rows, records, strict=True):
+        p = rec["reflectance"]
+        sex = "M" if p["sex"] == "male" else "F"
+        label = (
+            f"{row['name']} {sex} {p['age_years']:.0f}y\nITA {row['ita']:.0f}° {p['beard_style']}"
+        )
+        cells.append((label, _mosaic(row)))
+    size = 2 * cfg.res
+    for folder in cfg.photos:
+        cells.append(
+            (f"photo: {Path(folder).name}\nunwrapped texture", photo_texture(Path(folder), size))
+        )
+    grid = [dict(cells[i : i + SHEET_COLUMNS]) for i in range(0, len(cells), SHEET_COLUMNS)]
+    return image_grid(cfg.out / "faces_sheet.png", grid, panel_size=(2.6, 2.9),
+                      title=f"{cfg.n} generated faces at {cfg.res} texels: albedo, specular / "
+                      "normals, render")  # fmt: skip
 
 
 def _camera(res: int) -> Camera:
@@ -59,6 +123,8 @@ def _camera(res: int) -> Camera:
 def run(cfg: PreviewFacesConfig) -> Path:
     if cfg.n < 1 or cfg.res < 8 or cfg.spp < 1:
         raise ValueError("--n and --spp must be positive and --res at least 8")
+    for folder in cfg.photos:
+        photo_texture(Path(folder), 8)  # refuse a bad folder before any work
     env = normalise_exposure(read_envmap(cfg.envmap))
     generator = FaceGenerator(cfg.res)
     rows, records, baker = [], [], None
@@ -105,6 +171,7 @@ def run(cfg: PreviewFacesConfig) -> Path:
         row_labels=[f"{row['name']}\nITA {row['ita']:.0f}°\n{row['class']}" for row in rows],
         panel_size=(2.0, 2.1),
     )
+    _sheet(cfg, rows, records)
     with atomic_path(cfg.out / "faces.json") as tmp:
         tmp.write_text(json.dumps(records, indent=1))
     return cfg.out / "faces.png"

@@ -55,6 +55,7 @@ __all__ = [
     "VarietyError",
     "angle_deg",
     "blur_normals",
+    "figures",
     "main",
     "mean_maps",
     "measure",
@@ -180,8 +181,10 @@ def _rms(values: np.ndarray, face: np.ndarray) -> np.ndarray:
     return np.sqrt((values**2 * face).sum((1, 2)) / face.sum((1, 2)))
 
 
-def _chunk_figures(x: np.ndarray, face: np.ndarray, mean: np.ndarray, sigma: float) -> dict:
-    """The per-sample figures (each (B,)) of a chunk of maps x (B, H, W, 10) float64."""
+def figures(x: np.ndarray, face: np.ndarray, mean: np.ndarray, sigma: float = 1.5) -> dict:
+    """The per-sample figures (each (B,), ``FIGURES``' keys) of maps x (B, H, W, 10) float64
+    against a reference ``mean``: (H, W, 10) for every sample, or (B, H, W, 10) one each
+    (e.g. a regression's predictions); face (B, H, W) bool."""
     sl = {name: slice(*MAP_CHANNELS[name]) for name in MAP_CHANNELS}
     ad, mean_ad = x[..., sl["diffuse_albedo"]], mean[..., sl["diffuse_albedo"]]
     lin_mean = srgb_to_linear(mean_ad).astype(np.float64)
@@ -237,7 +240,7 @@ def measure(data: Path, split: str = "test", blur_sigma: float = 1.5) -> dict:
     for rows in _chunks(len(maps), h * w * c * 8 * 4):
         x = _finite_chunk(maps, rows, str(maps_path))
         face = np.asarray(masks[rows]) > 0
-        for key, values in _chunk_figures(x, face, mean, blur_sigma).items():
+        for key, values in figures(x, face, mean, blur_sigma).items():
             per[key] += [float(v) for v in values]
     return {
         "dataset": str(data),
