@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.setup-stamp
 
-.PHONY: setup demo demo-bake dataset-compact train-compact train-compact-long dataset-compact-lights train-compact-lights test test-slow lint format docs bench envmaps face-model clean
+.PHONY: setup demo demo-bake dataset-compact train-compact train-compact-long test test-slow lint format docs bench envmaps face-model clean
 
 $(STAMP): pyproject.toml scripts/setup.sh
 	bash scripts/setup.sh
@@ -14,11 +14,12 @@ setup: $(STAMP)
 
 # The main job on the embedded defaults: the default dataset, then a contact sheet of it.
 demo: $(STAMP)
-	$(PY) -m datagen.render_uv --envmaps envmaps/ --out data/default
+	$(PY) -m datagen.render_uv --envmaps envmaps/ --out data/default --workers 2
 	$(PY) -m datagen.preview data/default
 
-# The shipped checkpoints' dataset (800 subjects x 4 maps at 64 px; the evaluation's default
-# --data), and its whole training chain (scripts/train_compact.sh; checkpoints/compact_60min).
+# The compact dataset (800 subjects x 4 maps at 64 px, lit by 250 generated maps and the
+# shipped ones; the evaluation's default --data), and its whole training chain
+# (scripts/train_compact.sh; checkpoints/compact_60min).
 dataset-compact: $(STAMP)
 	$(PY) -m datagen.render_uv --envmaps envmaps/ --out data/compact --num-subjects 800 --res 64 --workers 2
 
@@ -29,16 +30,6 @@ train-compact: $(STAMP)
 # checkpoints/compact_long, the default checkpoint (docs/training.md).
 train-compact-long: $(STAMP)
 	LDM=out/compact_ldm_long DIFFUSION_STEPS=6000 bash scripts/train_compact.sh
-
-# More training lighting: 200 random maps that light training samples only (val and test are
-# data/compact's, byte for byte), and compact_long's UNet fine-tuned on them for 3,000 steps
-# into out/ft_lights/ (not shipped: no measurable gain; experiments/lighting_variety/README.md).
-dataset-compact-lights: $(STAMP)
-	$(PY) -m envmaps.generate --random 200 --out data/train_envmaps
-	$(PY) -m datagen.render_uv --envmaps envmaps/ --train-envmaps data/train_envmaps --out data/compact_lights --num-subjects 800 --res 64 --workers 2
-
-train-compact-lights: dataset-compact-lights
-	$(PY) -m relightify.train diffusion --data data/compact_lights --init-from checkpoints/compact_long/model.safetensors --out out/ft_lights --threads 2 --mirror-augment 0.5 --steps 3000 --lr 2.5e-4 --checkpoint-every 500
 
 # A single UV-space render of one default face (seconds), into out/demo/.
 demo-bake: $(STAMP)

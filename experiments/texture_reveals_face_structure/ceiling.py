@@ -3,6 +3,8 @@ prior is trained?
 
     python -m experiments.texture_reveals_face_structure.ceiling data/compact_v1 data/compact \
         > experiments/texture_reveals_face_structure/ceiling.md
+    python -m experiments.texture_reveals_face_structure.ceiling data/compact_v1 data/compact \
+        --no-ridge --spp 64      # (a) at the dataset's own 64 spp
 
 For each dataset (the first is the reference, e.g. the faces made before):
 
@@ -12,7 +14,9 @@ For each dataset (the first is the reference, e.g. the faces made before):
     maps and once with its normal map replaced by the train split's mean normal map
     (renormalised), the same albedo, specular albedo, light and seed; PSNR (dB) between the two
     renders over the sample's face region in model space (camera-encoded, sRGB, [0, 1]). The
-    lower it is, the more the face's own normals change what a camera sees.
+    lower it is, the more the face's own normals change what a camera sees. Beside it, the
+    noise floor: the own-normals render against itself at the next bake seed (the default,
+    512 spp: at 64 spp the noise sets the old faces' figure, README.md).
 (b) Inferred from the texture: kernel ridge regressions (linear kernel, the dual of the best
     linear map) from the whole texture ``T`` (every face texel of the model's 64 x 64, model
     space as packed) to each map, fitted on the train split, the ridge weight chosen on the val
@@ -50,9 +54,10 @@ def unit(n: np.ndarray) -> np.ndarray:
     return n / np.linalg.norm(n, axis=-1, keepdims=True)
 
 
-def normals_in_texture(data: Path, mean: np.ndarray, n: int, spp: int) -> list[float]:
-    """(a): PSNR of each of the first n test samples' render with its own normals against
-    its render with the train mean normal map."""
+def normals_in_texture(data: Path, mean: np.ndarray, n: int, spp: int) -> list[tuple]:
+    """(a): for each of the first n test samples, the PSNR of its render with its own normals
+    against its render with the train mean normal map (same seed), and against its own render
+    with the next seed (the Monte Carlo noise floor of the comparison)."""
     from datagen.face_model import FaceModel
     from datagen.uv_bake import BakeSettings, SkinMaps, UVBaker
     from datagen.uv_raster import rasterize_uv
@@ -85,19 +90,23 @@ def normals_in_texture(data: Path, mean: np.ndarray, n: int, spp: int) -> list[f
         env_path = next(f / r["envmap"] for f in folders if (f / r["envmap"]).is_file())
         env = read_envmap(env_path)
         env = env / np.float32(mean_radiance(env))
-        settings = BakeSettings(spp=spp, max_depth=cfg["max_depth"], seed=r["seed"])
         renders = []
-        for normals in (maps["normals"], mean_n):
+        for normals, seed in ((maps["normals"], r["seed"]), (mean_n, r["seed"]),
+                              (maps["normals"], r["seed"] + 1)):  # fmt: skip
             skin = SkinMaps(maps["diffuse_albedo"], maps["specular_albedo"], normals)
             if baker is None:
                 baker = UVBaker(mesh, skin, env, raster=raster, max_depth=cfg["max_depth"])
             else:
                 baker.set_subject(mesh, skin, raster)
             baker.set_lighting(env, r["rotation_deg"], r["exposure"])
+            settings = BakeSettings(spp=spp, max_depth=cfg["max_depth"], seed=seed)
             renders.append(camera_encode(baker.bake(settings)).astype(np.float64))
-        mse = float(((renders[0] - renders[1]) ** 2)[face].mean())
-        out.append(-10.0 * np.log10(max(mse, 1e-20)))
+        out.append(tuple(_psnr(renders[0], other, face) for other in renders[1:]))
     return out
+
+
+def _psnr(a: np.ndarray, b: np.ndarray, face: np.ndarray) -> float:
+    return float(-10.0 * np.log10(max(float(((a - b) ** 2)[face].mean()), 1e-20)))
 
 
 def _predict(flat: np.ndarray, like: np.ndarray, mean: np.ndarray, lo: int, hi: int) -> np.ndarray:
@@ -151,22 +160,26 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("data", nargs="+", type=Path)
     parser.add_argument("--renders", type=int, default=32)
-    parser.add_argument("--spp", type=int, default=64)
+    parser.add_argument("--no-ridge", action="store_true", help="(a) only")
+    parser.add_argument("--spp", type=int, default=512)
     args = parser.parse_args()
     rows_a, rows_b = [], []
     for data in args.data:
         tr, _, _ = split(data, "train")
-        psnrs = normals_in_texture(data, mean_maps(tr), args.renders, args.spp)
+        psnrs = np.array(normals_in_texture(data, mean_maps(tr), args.renders, args.spp))
         del tr
-        rows_a.append((data, float(np.mean(psnrs)), float(np.std(psnrs)), len(psnrs)))
-        rows_b.append((data, ridge(data)))
+        rows_a.append((data, *psnrs.mean(0), float(psnrs[:, 0].std()), len(psnrs)))
+        if not args.no_ridge:
+            rows_b.append((data, ridge(data)))
     print("# Does the texture show and reveal each face's structure?\n")
     print("(a) Render with own normals vs with the train mean normal map (PSNR dB, face region,")
     print(f"first {args.renders} test samples, {args.spp} spp; lower: the normals show more)\n")
-    print("| dataset | PSNR own vs mean normals | sd | samples | change from the first |")
-    print("|---|---|---|---|---|")
-    for data, m, sd, n in rows_a:
-        print(f"| `{data}` | {m:.2f} | {sd:.2f} | {n} | {m - rows_a[0][1]:+.2f} |")
+    print("| dataset | PSNR own vs mean normals | sd | change from the first | noise floor (own,"
+          " next seed) | samples |\n|---|---|---|---|---|---|")  # fmt: skip
+    for data, m, floor, sd, n in rows_a:
+        print(f"| `{data}` | {m:.2f} | {sd:.2f} | {m - rows_a[0][1]:+.2f} | {floor:.2f} | {n} |")
+    if not rows_b:
+        return
     print("\n(b) Ridge from the whole texture T vs the train mean maps (test split PSNR dB)\n")
     print("| dataset | map | train mean | ridge from T | ridge - mean | ridge weight |")
     print("|---|---|---|---|---|---|")
