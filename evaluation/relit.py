@@ -71,7 +71,8 @@ class RelitConfig:
     yaw: int = 0
     """The view whose unwrap is completed."""
     envmaps: tuple[str, ...] = ()
-    """Environment maps of the columns (shipped names); default: the test split's maps."""
+    """Environment maps of the columns (shipped names); default: the first test-split map of
+    each lighting family (the dataset's generated maps where it made them)."""
     view_yaw: float = 30.0
     """Yaw in degrees of the second view (under the sample's own map)."""
     render_size: int = 128
@@ -175,22 +176,30 @@ class RenderCache:
         return image
 
 
-def _envmap_stem(name: str) -> str:
+GENERATED = "envmaps_generated"  # = datagen.dataset.inputs.GENERATED_FOLDER (a test checks)
+
+
+def _envmap_stem(name: str, data: Path | None = None) -> str:
+    """A shipped map's name, or the path of a map the dataset generated (``data/GENERATED``)."""
     from envmaps import DEFAULT_FOLDER
 
     stem = Path(name).stem
-    if not (DEFAULT_FOLDER / f"{stem}.exr").is_file():
-        raise ValueError(f"environment map {name}: no {stem}.exr among the shipped maps in "
-                         f"{DEFAULT_FOLDER}")  # fmt: skip
-    return stem
+    if (DEFAULT_FOLDER / f"{stem}.exr").is_file():
+        return stem
+    if data is not None and (Path(data) / GENERATED / f"{stem}.exr").is_file():
+        return str(Path(data) / GENERATED / f"{stem}.exr")
+    raise ValueError(f"environment map {name}: no {stem}.exr among the shipped maps in "
+                     f"{DEFAULT_FOLDER} or the dataset's generated maps")  # fmt: skip
 
 
 def _thumbnail(stem: str, width: int = 128) -> np.ndarray:
-    """A tone-mapped (sRGB) latitude-longitude thumbnail of a shipped map, (width / 2, width, 3)."""
+    """A tone-mapped (sRGB) latitude-longitude thumbnail of a map (a shipped map's name or a
+    path), (width / 2, width, 3)."""
     from envmaps import DEFAULT_FOLDER, normalise_exposure, read_envmap
     from envmaps.generate import tone_map
 
-    env = tone_map(normalise_exposure(read_envmap(DEFAULT_FOLDER / f"{stem}.exr")))
+    path = Path(stem) if Path(stem).suffix else DEFAULT_FOLDER / f"{stem}.exr"
+    env = tone_map(normalise_exposure(read_envmap(path)))
     h, w = env.shape[:2]
     rows = (np.arange(width // 2) * h // (width // 2)).astype(int)
     cols = (np.arange(width) * w // width).astype(int)
@@ -221,13 +230,19 @@ def _captioned(image: np.ndarray, text: str) -> np.ndarray:
 
 def _columns(cfg: RelitConfig, manifest: dict) -> list[str]:
     """The column maps: ``--envmaps``, else the test split's (the first two with --quick)."""
+    from envmaps import envmap_family
+
     names = list(cfg.envmaps)
     if not names:
-        names = sorted(manifest.get("splits", {}).get("test", {}).get("envmaps", []))
+        test = sorted(manifest.get("splits", {}).get("test", {}).get("envmaps", []))
+        first: dict[str, str] = {}
+        for name in test:  # one map per lighting family: the first of each, by name
+            first.setdefault(envmap_family(name), name)
+        names = sorted(first.values())
         names = names[:2] if cfg.quick else names
     if not names:
         raise ValueError(f"{cfg.data}/manifest.json names no test-split maps; pass --envmaps")
-    return [_envmap_stem(n) for n in names]
+    return [_envmap_stem(n, cfg.data) for n in names]
 
 
 def _eval_config(cfg: RelitConfig):
@@ -290,7 +305,7 @@ def _synthetic(cfg: RelitConfig, out: Path) -> list[RelitRow]:
         mesh = subject_mesh(ev.manifest, inputs.subject)
         raster = rasterize_uv(mesh, 128)
         target = raster.position[raster.face_mask].mean(0).astype(np.float64)
-        own = _envmap_stem(inputs.envmap)
+        own = _envmap_stem(inputs.envmap, cfg.data)
         views = [("yaw 0°", 0.0, m) for m in columns] + [
             (f"yaw {cfg.view_yaw:g}°", cfg.view_yaw, own)
         ]
@@ -302,11 +317,11 @@ def _synthetic(cfg: RelitConfig, out: Path) -> list[RelitRow]:
             for method, maps in shown.items():
                 image = renders.render(mesh, reflectance_maps(maps), camera, envmap, cfg.spp)
                 psnr, ssim = _scores(image, truth, region)
-                rows.append(RelitRow(inputs.sample_id, method, envmap, envmap_family(envmap),
-                                     view, psnr, ssim))  # fmt: skip
+                rows.append(RelitRow(inputs.sample_id, method, Path(envmap).stem,
+                                     envmap_family(envmap), view, psnr, ssim))  # fmt: skip
                 grid[method].append(_captioned(image, _caption_of(method, psnr, ssim)))
-        header = {f"{envmap_family(m)}\n{m}" + ("" if v == "yaw 0°" else f"\n{v}"): _thumbnail(m)
-                  for v, _, m in views}  # fmt: skip
+        header = {f"{envmap_family(m)}\n{Path(m).stem}" + ("" if v == "yaw 0°" else f"\n{v}"):
+                  _thumbnail(m) for v, _, m in views}  # fmt: skip
         labels = ["light", *[f"{m} (ours)" if m in cfg.algorithms else m for m in shown]]
         image_grid(out / f"{inputs.sample_id}.png", [header, *grid.values()], row_labels=labels,
                    panel_size=(1.55, 1.75), fontsize=6.5, label_fontsize=7,

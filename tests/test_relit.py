@@ -100,3 +100,30 @@ def test_reconstruction_folders_give_one_grid(scene, tiny_model, tmp_path: Path)
     assert grid.size[0] > 3 * grid.size[1]
     assert json.loads((out / "config.json").read_text())["reconstructions"] == str(faces)
     assert not (out / "relit_metrics.csv").exists()
+
+
+def test_relit_finds_the_dataset_s_generated_maps_and_takes_one_column_per_family(
+    tmp_path,
+) -> None:
+    """A dataset's generated test maps are found in its envmaps_generated folder (the name the
+    dataset command writes), and the default columns are the first test map of each family."""
+    from datagen.dataset.inputs import GENERATED_FOLDER
+    from envmaps import envmap_family
+    from envmaps.generate import random_specs
+    from evaluation import relit
+
+    assert relit.GENERATED == GENERATED_FOLDER
+    data = tmp_path / "ds"
+    (data / GENERATED_FOLDER).mkdir(parents=True)
+    names = [f"{spec.name}.exr" for spec in random_specs(12)]
+    for name in names:
+        (data / GENERATED_FOLDER / name).write_bytes(b"")
+    manifest = {"splits": {"test": {"envmaps": names}}}
+    columns = relit._columns(relit.RelitConfig(data=data), manifest)
+    families = [envmap_family(c) for c in columns]
+    assert sorted(families) == sorted(set(envmap_family(n) for n in names))
+    for column in columns:
+        first = min(n for n in names if envmap_family(n) == envmap_family(column))
+        assert column == str(data / GENERATED_FOLDER / first)
+    with pytest.raises(ValueError, match=r"no nope\.exr"):
+        relit._envmap_stem("nope.exr", data)

@@ -10,6 +10,8 @@ an environment map (:func:`datagen.camera.render_camera`), camera-encoded as T i
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from datagen.camera import Camera, CameraRender, ray_buffers
@@ -119,10 +121,11 @@ def relit_render(
     background: np.ndarray | None = None,
     holes: float | None = None,
 ) -> np.ndarray:
-    """Mitsuba's render of the reflectance maps under a shipped map (normalised to mean
-    radiance 1, as the dataset's maps are) from ``camera``, camera-encoded as the texture is:
-    (H, W, 3) in [0, 1]; with ``background`` (an (H, W, 3) image in [0, 1]), the face is
-    composited over it instead of over the environment. The holes through the face (eye
+    """Mitsuba's render of the reflectance maps under a shipped map (``envmap_name``: its name,
+    or the path of any map file; normalised to mean radiance 1, as the dataset's maps are)
+    from ``camera``, camera-encoded as the texture is: (H, W, 3) in [0, 1]; with
+    ``background`` (an (H, W, 3) image in [0, 1]), the face is composited over it instead of
+    over the environment. The holes through the face (eye
     sockets, mouth, nostrils) show what is behind, or with ``holes`` that grey level
     (:func:`paint_holes`)."""
     from datagen.camera import render_camera
@@ -134,7 +137,10 @@ def relit_render(
         maps["specular_albedo"].astype(np.float32),
         decode_normals(maps["normals"]).astype(np.float32),
     )
-    env = normalise_exposure(read_envmap(DEFAULT_FOLDER / f"{envmap_name}.exr"))
+    path = Path(envmap_name)
+    if not (path.suffix and path.is_file()):  # a shipped map's name
+        path = DEFAULT_FOLDER / f"{envmap_name}.exr"
+    env = normalise_exposure(read_envmap(path))
     render = render_camera(mesh, skin, env, camera, spp=spp)
     image = camera_encode(render.image)
     if background is not None:
