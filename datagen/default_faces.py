@@ -69,8 +69,10 @@ class FaceGenerator:
         keeps its own spread of tone)."""
         if face.reflectance_state is None:
             raise ValueError(f"{face.subject.name}: made without its generator state")
-        rng = np.random.default_rng()
-        rng.bit_generator.state = copy.deepcopy(face.reflectance_state)
+        state = copy.deepcopy(face.reflectance_state)
+        bit_generator = getattr(np.random, state["bit_generator"])()  # e.g. PCG64
+        bit_generator.state = state
+        rng = np.random.Generator(bit_generator)
         sample_params(rng)  # the same draws as generate_reflectance's own
         params = replace(face.reflectance.params, melanin=melanin, haemoglobin=haemoglobin)
         return generate_reflectance(self.layout, self.res, rng, params=params).diffuse_albedo

@@ -444,7 +444,7 @@ Generated with: `{config}`
 def generate(config: GenerateConfig, progress: str | None = None) -> list[MapRecord]:
     """Write every map of :func:`default_specs` (of :func:`random_specs` with ``--random``),
     plus the contact sheet and README. progress: a progress bar of that title instead of a
-    line per map."""
+    line per map ("": neither)."""
     if config.res < 16 or config.res % 4:
         raise ValueError(f"--res must be a multiple of 4 and at least 16, got {config.res}")
     if config.random < 0:
@@ -457,7 +457,7 @@ def generate(config: GenerateConfig, progress: str | None = None) -> list[MapRec
     if progress is not None:
         from tqdm import tqdm
 
-        specs = tqdm(specs, desc=progress, unit="map", dynamic_ncols=True)
+        specs = tqdm(specs, desc=progress, unit="map", dynamic_ncols=True, disable=not progress)
     for spec in specs:
         envmap, extra = spec.build(height, map_rng(config.seed, spec.name))
         write_envmap(out / f"{spec.name}.exr", envmap, half=True)
