@@ -273,13 +273,20 @@ def subject_mesh(manifest: dict, subject: str):
 
 
 def _envmap(dataset: Path, manifest: dict, name: str) -> np.ndarray:
+    from datagen.dataset.inputs import GENERATED_FOLDER
     from envmaps import DEFAULT_FOLDER, read_envmap
 
-    folder = Path(manifest["config"].get("envmaps", DEFAULT_FOLDER))
-    for candidate in (folder / name, Path(dataset) / folder / name, DEFAULT_FOLDER / name):
+    config = manifest["config"]
+    folder = Path(config.get("envmaps", DEFAULT_FOLDER))
+    candidates = [folder / name, Path(dataset) / folder / name, DEFAULT_FOLDER / name]
+    candidates.append(Path(dataset) / GENERATED_FOLDER / name)  # --generated-envmaps
+    if config.get("train_envmaps"):
+        candidates.append(Path(config["train_envmaps"]) / name)
+    for candidate in candidates:
         if candidate.is_file():
             return read_envmap(candidate)
-    raise ProtocolError(f"environment map {name} of the dataset not found in {folder}")
+    raise ProtocolError(f"environment map {name} of the dataset not found in {folder} or "
+                        f"{Path(dataset) / GENERATED_FOLDER}")  # fmt: skip
 
 
 def build_inputs(dataset: Path, manifest: dict, record: dict, cfg: ProtocolConfig,

@@ -40,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from datagen.dataset.inputs import GENERATED_FOLDER as GENERATED
 from evaluation.tables import Table, mean_of
 from uvmaps.cli import write_config
 from uvmaps.conventions import MAP_CHANNELS
@@ -174,9 +175,6 @@ class RenderCache:
         with atomic_path(path) as tmp, open(tmp, "wb") as f:
             np.save(f, image)
         return image
-
-
-GENERATED = "envmaps_generated"  # = datagen.dataset.inputs.GENERATED_FOLDER (a test checks)
 
 
 def _envmap_stem(name: str, data: Path | None = None) -> str:

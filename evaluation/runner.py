@@ -108,6 +108,11 @@ class EvalConfig:
     """With --uvdb: only the last 137 identities (the paper's UVDB-MP test split)."""
     from_metrics: bool = False
     """Rebuild the tables and figures from ``OUT/metrics.csv`` without computing anything."""
+    named_lights: bool = True
+    """With ``--split test`` on a dataset that has a ``test_named`` split (the shipped maps'
+    held-out ones lighting the test subjects again): score those samples too, as rows of
+    their own (each method's name followed by ``NAMED_SUFFIX``); --no-named-lights: the
+    test split alone (half the time)."""
     progress: bool = True
 
     def protocol(self) -> ProtocolConfig:
@@ -570,10 +575,30 @@ def draw_examples(path: Path, inputs: ProtocolInputs, shown: dict[str, np.ndarra
                title=f"{inputs.sample_id} under {inputs.envmap}", fontsize=7)  # fmt: skip
 
 
+NAMED_SPLIT = "test_named"  # = datagen.dataset.plan.NAMED_TEST (a test checks)
+NAMED_SUFFIX = " · named lights"
+"""Appended to a method's name in the rows of the NAMED_SPLIT samples (out-of-family light)."""
+
+
+def named_split_config(cfg: EvalConfig) -> EvalConfig | None:
+    """The config that scores the dataset's NAMED_SPLIT samples beside the test split's (same
+    settings, ``--samples`` of them), or None when the run does not take them (another split,
+    explicit ``--ids``, UVDB, --no-named-lights, or a dataset without that split)."""
+    if not cfg.named_lights or cfg.split != "test" or cfg.ids or cfg.uvdb is not None:
+        return None
+    manifest_path = Path(cfg.data) / "manifest.json"
+    if not manifest_path.is_file():
+        return None
+    if NAMED_SPLIT not in read_manifest(cfg.data).get("splits", {}):
+        return None
+    return dataclasses.replace(cfg, split=NAMED_SPLIT)
+
+
 def metrics_rows(cfg: EvalConfig, out: Path, extra_methods=None) -> list[dict]:
     """The rows of ``out/metrics.csv``: computed first (and written with ``config.json``,
     ``examples.png``, a figure of the first sample, and with a fitted geometry ``fits.csv``)
-    unless ``--from-metrics``."""
+    unless ``--from-metrics``. The NAMED_SPLIT samples' rows follow the test split's, their
+    methods named with NAMED_SUFFIX (:func:`named_split_config`)."""
     problem = output_folder_problem(out)
     if problem:
         raise ValueError(problem)
@@ -581,6 +606,10 @@ def metrics_rows(cfg: EvalConfig, out: Path, extra_methods=None) -> list[dict]:
         examples: list = []
         fits: list[dict] = []
         rows = evaluate(cfg, extra_methods, examples, fits)
+        named = named_split_config(cfg)
+        if named is not None:
+            for row in evaluate(named, extra_methods):  # its fits are not tabled
+                rows.append(dataclasses.replace(row, method=row.method + NAMED_SUFFIX))
         out.mkdir(parents=True, exist_ok=True)
         write_metrics(rows, out / "metrics.csv")
         if fits:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import json
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -508,3 +509,41 @@ def test_config_of_run_rebuilds_the_run_config_from_its_json(tmp_path: Path) -> 
     fields = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(EvalConfig)}
     assert type(rebuilt) is EvalConfig
     assert rebuilt == EvalConfig(**{**fields, "out": Path("/nonexistent"), "progress": False})
+
+
+def test_the_named_lights_of_a_dataset_are_scored_as_rows_of_their_own(tmp_path: Path) -> None:
+    """On a dataset with a test_named split the table commands score its samples too: rows of
+    each method named with NAMED_SUFFIX, on the named split's own sample ids (the same test
+    subjects), and a table row each; --no-named-lights scores the test split alone."""
+    from datagen.dataset.plan import NAMED_TEST
+    from evaluation.runner import NAMED_SPLIT, NAMED_SUFFIX
+
+    assert NAMED_SPLIT == NAMED_TEST
+    data = tmp_path / "ds"
+    subprocess.run(
+        [sys.executable, "-m", "datagen.render_uv", "--envmaps", str(ROOT / "envmaps"),
+         "--out", str(data), "--num-subjects", "8", "--per-subject", "1", "--res", "64",
+         "--spp", "2", "--max-depth", "2", "--split", "0.5", "0.25", "0.25",
+         "--generated-envmaps", "12", "--generated-envmap-res", "32",
+         "--per-subject-named", "1"],
+        check=True, capture_output=True, cwd=ROOT,
+    )  # fmt: skip
+    manifest = json.loads((data / "manifest.json").read_text())
+    named_ids = {r["id"] for r in manifest["samples"] if r["split"] == NAMED_TEST}
+    common = ["--data", str(data), "--cache", str(tmp_path / "cache"), "--quick",
+              "--methods", "mean", "mirror"]  # fmt: skip
+    rf = _run("evaluation.reflectance_psnr", *common, "--out", str(tmp_path / "rf"))
+    assert rf.returncode == 0, rf.stderr
+    rows = list(csv.DictReader(open(tmp_path / "rf" / "metrics.csv")))
+    named = [r for r in rows if r["method"].endswith(NAMED_SUFFIX)]
+    assert {r["sample"] for r in named} == named_ids
+    assert {r["method"] for r in named} == {
+        m + NAMED_SUFFIX for m in ("mean", "mirror", "train mean maps", "delighting + flat normal")
+    }
+    assert not {r["sample"] for r in rows if r not in named} & named_ids
+    assert f"| train mean maps{NAMED_SUFFIX} |" in (tmp_path / "rf" / "table.md").read_text()
+    alone = _run("evaluation.reflectance_psnr", *common, "--no-named-lights",
+                 "--out", str(tmp_path / "alone"))  # fmt: skip
+    assert alone.returncode == 0, alone.stderr
+    rows = list(csv.DictReader(open(tmp_path / "alone" / "metrics.csv")))
+    assert not any(r["method"].endswith(NAMED_SUFFIX) for r in rows)

@@ -112,7 +112,6 @@ def test_relit_finds_the_dataset_s_generated_maps_and_takes_one_column_per_famil
     from envmaps.generate import random_specs
     from evaluation import relit
 
-    assert relit.GENERATED == GENERATED_FOLDER
     data = tmp_path / "ds"
     (data / GENERATED_FOLDER).mkdir(parents=True)
     names = [f"{spec.name}.exr" for spec in random_specs(12)]
