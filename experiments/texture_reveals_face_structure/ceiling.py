@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from datagen.variety import figures, mean_maps
-from uvmaps.conventions import MAP_CHANNELS, camera_encode
+from uvmaps.conventions import MAP_CHANNELS, camera_encode, srgb_to_linear
 from uvmaps.packed import load_packed_array, packed_split_files, read_manifest
 
 ALPHAS = (1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0, 1e3)
@@ -117,14 +117,21 @@ def _predict(flat: np.ndarray, like: np.ndarray, mean: np.ndarray, lo: int, hi: 
     return pred
 
 
-def ridge(data: Path) -> dict[str, dict[str, float]]:
-    """(b): per map, the test figure of the ridge from T and of the train mean maps."""
+def ridge(data: Path, features: str = "srgb") -> dict[str, dict[str, float]]:
+    """(b): per map, the test figure of the ridge from T and of the train mean maps. features:
+    "srgb", T as packed; "log", the log of the linear T (+ 0.01) less each sample's mean over
+    its face texels per channel (so that an exposure or a light's colour, one factor per
+    channel, moves nothing)."""
     (tr, tr_m, _), (va, va_m, _), (te, te_m, _) = (split(data, s) for s in ("train", "val", "test"))
     region = tr_m.any(0) | va_m.any(0) | te_m.any(0)
     a, b = MAP_CHANNELS["texture"]
 
     def feats(x: np.ndarray) -> np.ndarray:
-        return x[:, region, a:b].reshape(len(x), -1)
+        t = x[:, region, a:b]
+        if features == "log":
+            t = np.log(srgb_to_linear(t).astype(np.float64) + 0.01)
+            t = t - t.mean(1, keepdims=True)
+        return t.reshape(len(x), -1)
 
     xt, xv, xe = feats(tr), feats(va), feats(te)
     centre = xt.mean(0)
@@ -161,26 +168,38 @@ def main() -> None:
     parser.add_argument("data", nargs="+", type=Path)
     parser.add_argument("--renders", type=int, default=32)
     parser.add_argument("--no-ridge", action="store_true", help="(a) only")
+    parser.add_argument("--no-renders", action="store_true", help="(b) only")
+    parser.add_argument(
+        "--features",
+        choices=("srgb", "log"),
+        default="srgb",
+        help="the ridge's texture features (ridge's docstring)",
+    )
     parser.add_argument("--spp", type=int, default=512)
     args = parser.parse_args()
     rows_a, rows_b = [], []
     for data in args.data:
-        tr, _, _ = split(data, "train")
-        psnrs = np.array(normals_in_texture(data, mean_maps(tr), args.renders, args.spp))
-        del tr
-        rows_a.append((data, *psnrs.mean(0), float(psnrs[:, 0].std()), len(psnrs)))
+        if not args.no_renders:
+            tr, _, _ = split(data, "train")
+            psnrs = np.array(normals_in_texture(data, mean_maps(tr), args.renders, args.spp))
+            del tr
+            rows_a.append((data, *psnrs.mean(0), float(psnrs[:, 0].std()), len(psnrs)))
         if not args.no_ridge:
-            rows_b.append((data, ridge(data)))
+            rows_b.append((data, ridge(data, args.features)))
     print("# Does the texture show and reveal each face's structure?\n")
-    print("(a) Render with own normals vs with the train mean normal map (PSNR dB, face region,")
-    print(f"first {args.renders} test samples, {args.spp} spp; lower: the normals show more)\n")
-    print("| dataset | PSNR own vs mean normals | sd | change from the first | noise floor (own,"
-          " next seed) | samples |\n|---|---|---|---|---|---|")  # fmt: skip
-    for data, m, floor, sd, n in rows_a:
-        print(f"| `{data}` | {m:.2f} | {sd:.2f} | {m - rows_a[0][1]:+.2f} | {floor:.2f} | {n} |")
+    if rows_a:
+        print("(a) Render with own normals vs with the train mean normal map (PSNR dB, face "
+              f"region, first {args.renders} test samples, {args.spp} spp; lower: the normals "
+              "show more)\n")  # fmt: skip
+        print("| dataset | PSNR own vs mean normals | sd | change from the first | noise floor "
+              "(own, next seed) | samples |\n|---|---|---|---|---|---|")  # fmt: skip
+        for data, m, floor, sd, n in rows_a:
+            print(f"| `{data}` | {m:.2f} | {sd:.2f} | {m - rows_a[0][1]:+.2f} | {floor:.2f} "
+                  f"| {n} |")  # fmt: skip
     if not rows_b:
         return
-    print("\n(b) Ridge from the whole texture T vs the train mean maps (test split PSNR dB)\n")
+    print(f"\n(b) Ridge from the whole texture T ({args.features} features) vs the train mean "
+          "maps (test split PSNR dB)\n")  # fmt: skip
     print("| dataset | map | train mean | ridge from T | ridge - mean | ridge weight |")
     print("|---|---|---|---|---|---|")
     for data, res in rows_b:
