@@ -30,6 +30,7 @@ __all__ = [
     "local_grid",
     "polyline_distance",
     "smooth_mask",
+    "smoothstep",
     "soft_polygon",
     "uv_grid",
 ]
@@ -264,7 +265,8 @@ def _blob(centre: np.ndarray, sigma_u: float, sigma_v: float, res: int) -> np.nd
     return np.exp(-0.5 * q).astype(np.float32)
 
 
-def _smoothstep(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
+def smoothstep(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """0 below lo, 1 above hi, the cubic 3t^2 - 2t^3 between."""
     t = np.clip((x - lo) / (hi - lo), 0.0, 1.0)
     return t * t * (3.0 - 2.0 * t)
 
@@ -331,11 +333,11 @@ def face_regions(layout: FaceLayout, res: int | None = None) -> dict[str, np.nda
     # that a face mask that covers the scalp does not make the whole head "forehead".
     top = brow_top + 0.45 * fw
     half = 0.42 * fw
-    lateral = 1.0 - _smoothstep(np.abs(u - lm[27, 0]), half - 0.08 * fw, half)
+    lateral = 1.0 - smoothstep(np.abs(u - lm[27, 0]), half - 0.08 * fw, half)
     r["forehead"] = (
         r["face"]
-        * _smoothstep(v, brow_top - 0.01 * fw, brow_top + 0.06 * fw)
-        * (1.0 - _smoothstep(v, top - 0.08 * fw, top))
+        * smoothstep(v, brow_top - 0.01 * fw, brow_top + 0.06 * fw)
+        * (1.0 - smoothstep(v, top - 0.08 * fw, top))
         * lateral
     )
     chin = np.array([lm[8, 0], 0.5 * (lm[57, 1] + lm[8, 1])])

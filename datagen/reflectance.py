@@ -42,6 +42,7 @@ from datagen.face_layout import (
     face_regions,
     local_grid,
     polyline_distance,
+    smoothstep,
     soft_polygon,
     uv_grid,
 )
@@ -453,7 +454,7 @@ def _pigment_maps(
     log_m += 0.9 * freckles + 0.7 * sun + 1.6 * moles
     if p.melasma > 0.0:
         centre = np.clip(reg["tone_cheeks"] + reg["tone_forehead"] + reg["tone_nose"], 0, 1)
-        patches = _smoothstep(_paired(rng, lambda g: smooth_noise(g, res, cells=9)), 0.0, 1.2)
+        patches = smoothstep(_paired(rng, lambda g: smooth_noise(g, res, cells=9)), 0.0, 1.2)
         log_m += p.melasma * centre * patches
     melanin = np.clip(np.exp(log_m), 1e-3, MELANIN_RANGE[1])
     haemoglobin = np.clip(np.exp(log_h), 1e-3, HAEMOGLOBIN_RANGE[1])
@@ -506,18 +507,13 @@ def _beard(p: ReflectanceParams, layout: FaceLayout, reg: dict, res: int) -> np.
     fw = layout.face_width
     u, v = uv_grid(res)
     mouth_w = np.linalg.norm(lm[54] - lm[48])
-    above_mouth = _smoothstep(v, lm[51, 1] - 0.01 * fw, lm[51, 1] + 0.01 * fw)
+    above_mouth = smoothstep(v, lm[51, 1] - 0.01 * fw, lm[51, 1] + 0.01 * fw)
     near_mouth = np.exp(-0.5 * ((u - lm[51, 0]) / (0.55 * mouth_w)) ** 2)
     moustache = reg["beard"] * above_mouth * near_mouth
     if p.beard_style == "moustache":
         return moustache
     chin = np.exp(-0.5 * ((u - lm[8, 0]) / (0.5 * mouth_w)) ** 2) * (1.0 - above_mouth)
     return np.maximum(moustache, reg["beard"] * chin)
-
-
-def _smoothstep(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
-    t = np.clip((x - lo) / (hi - lo), 0.0, 1.0)
-    return t * t * (3.0 - 2.0 * t)
 
 
 def _diffuse_map(
@@ -544,8 +540,8 @@ def _diffuse_map(
     # Beard: follicle dots (~0.4 mm) in hair colour plus a blue-grey shadow of hair under skin.
     if p.stubble > 0.0:
         # An irregular edge (the region's soft edge cut by band-limited noise) and patchy growth.
-        region = _beard(p, layout, reg, res)
-        edge = _smoothstep(region + 0.2 * smooth_noise(rng, res, cells=24, octaves=2), 0.35, 0.75)
+        region = reg["beard_grown"]
+        edge = smoothstep(region + 0.2 * smooth_noise(rng, res, cells=24, octaves=2), 0.35, 0.75)
         beard = p.stubble * region * edge
         dots = np.clip((_fine_noise(rng, res, 0.0006 * res) - 0.6) / 0.9, 0.0, 1.0)
         strands = np.clip(0.75 + 0.35 * _fine_noise(rng, res, (0.0005 * res, 0.0015 * res)), 0, 1)
@@ -567,7 +563,7 @@ def _specular_map(
     spec *= 1.0 - 0.45 * reg["lips"]
     spec *= 1.0 - 0.6 * reg["brows"]
     if p.stubble > 0.0:
-        spec *= 1.0 - 0.5 * p.stubble * _beard(p, layout, reg, res)
+        spec *= 1.0 - 0.5 * p.stubble * reg["beard_grown"]
     spec *= np.exp(p.oil_blotch * _paired(rng, lambda g: smooth_noise(g, res, cells=6, octaves=2)))
     spec *= np.exp(0.08 * _fine_noise(rng, res, 0.0025 * res))
     return np.clip(spec, 0.0, 1.0)[..., None]
@@ -762,10 +758,11 @@ def generate_reflectance(
     fine = layout.resized(work)
     reg = dict(face_regions(fine, work))
     reg["brows"] = _brows(params, fine, work) * reg["face"]
+    reg["beard_grown"] = _beard(params, fine, reg, work)  # where this subject's beard grows
     # Geometric detail fades out over ~1 cm outside the face region instead of stopping at it.
     mm = fine.face_width / FACE_WIDTH_MM * work
     spread = gaussian_filter(fine.face_mask.astype(np.float64), 6.0 * mm, mode="constant")
-    reg["detail"] = _smoothstep(spread, 0.05, 0.6)
+    reg["detail"] = smoothstep(spread, 0.05, 0.6)
     # Tone regions and the T-zone with 8-10 mm soft edges: skin tone changes gradually.
     for name in TONE_REGIONS:
         reg["tone_" + name] = gaussian_filter(reg[name], 8.0 * mm, mode="nearest")
