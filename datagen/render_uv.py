@@ -34,7 +34,6 @@ and ``main``; the parts live in :mod:`datagen.dataset` (plan, inputs, sample, pa
 from __future__ import annotations
 
 import ast
-import dataclasses
 import importlib.util
 import json
 import math
@@ -51,7 +50,8 @@ from tqdm import tqdm
 from datagen.dataset.config import DatasetError, RenderUVConfig
 from datagen.dataset.inputs import (
     head_front,
-    load_all_envmaps,
+    load_generated_envmaps,
+    load_given_envmaps,
     make_generated_envmaps,
     subject_names,
 )
@@ -262,14 +262,14 @@ def run(cfg: RenderUVConfig, progress: bool = True) -> dict:
     validate_config(cfg)
     if cfg.variant:
         os.environ["RELIGHTIFY_MITSUBA_VARIANT"] = cfg.variant
-    load_all_envmaps(dataclasses.replace(cfg, generated_envmaps=0))  # the given maps first
+    given, train_only = load_given_envmaps(cfg)
     names, folders = subject_names(cfg)
     _check_camera(cfg, folders)
     _check_out(cfg)
     # Inputs are valid: from here on the folder is written (the generated maps first).
     make_generated_envmaps(cfg, progress=progress)
-    envmaps, train_only, generated = load_all_envmaps(cfg)
-    shared = sorted(set(envmaps) - set(train_only) - set(generated))
+    generated = sorted(load_generated_envmaps(cfg, given))
+    shared = sorted(set(given) - set(train_only))
     plan = plan_dataset(cfg, names, shared, train_only, generated)
     _warn_map_reuse(cfg, plan)
     cfg.out.mkdir(parents=True, exist_ok=True)

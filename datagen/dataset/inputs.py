@@ -20,8 +20,9 @@ __all__ = [
     "envmap_file",
     "generated_envmaps_folder",
     "head_front",
-    "load_all_envmaps",
     "load_envmaps",
+    "load_generated_envmaps",
+    "load_given_envmaps",
     "make_generated_envmaps",
     "subject_names",
 ]
@@ -92,33 +93,36 @@ def make_generated_envmaps(cfg: RenderUVConfig, progress: bool = True) -> Path |
     return folder
 
 
-def load_all_envmaps(
-    cfg: RenderUVConfig,
-) -> tuple[dict[str, np.ndarray], list[str], list[str]]:
-    """The maps of --envmaps, --train-envmaps and the generated maps (one dict), the names of
-    the --train-envmaps maps and those of the generated maps."""
+def load_given_envmaps(cfg: RenderUVConfig) -> tuple[dict[str, np.ndarray], list[str]]:
+    """The maps of --envmaps and of --train-envmaps (one dict), and the names of the latter."""
     maps = load_envmaps(cfg.envmaps)
-    extra: dict[str, np.ndarray] = {}
-    if cfg.train_envmaps is not None:
-        if Path(cfg.train_envmaps).resolve() == Path(cfg.envmaps).resolve():
-            raise DatasetError(f"--train-envmaps {cfg.train_envmaps} is the --envmaps folder")
-        extra = load_envmaps(cfg.train_envmaps)
-        both = sorted(set(maps) & set(extra))
-        if both:
-            raise DatasetError(
-                f"--train-envmaps {cfg.train_envmaps}: {len(both)} file name(s) also in "
-                f"--envmaps {cfg.envmaps} (first: {both[0]}); a sample names its map by file name"
-            )
-    generated: dict[str, np.ndarray] = {}
-    if cfg.generated_envmaps > 0:
-        generated = load_envmaps(generated_envmaps_folder(cfg))
-        both = sorted(set(generated) & (set(maps) | set(extra)))
-        if both:
-            raise DatasetError(
-                f"{generated_envmaps_folder(cfg)}: {len(both)} generated map name(s) also in "
-                f"--envmaps or --train-envmaps (first: {both[0]}); rename those files"
-            )
-    return {**maps, **extra, **generated}, sorted(extra), sorted(generated)
+    if cfg.train_envmaps is None:
+        return maps, []
+    if Path(cfg.train_envmaps).resolve() == Path(cfg.envmaps).resolve():
+        raise DatasetError(f"--train-envmaps {cfg.train_envmaps} is the --envmaps folder")
+    extra = load_envmaps(cfg.train_envmaps)
+    both = sorted(set(maps) & set(extra))
+    if both:
+        raise DatasetError(
+            f"--train-envmaps {cfg.train_envmaps}: {len(both)} file name(s) also in "
+            f"--envmaps {cfg.envmaps} (first: {both[0]}); a sample names its map by file name"
+        )
+    return {**maps, **extra}, sorted(extra)
+
+
+def load_generated_envmaps(cfg: RenderUVConfig, given: dict) -> dict[str, np.ndarray]:
+    """The generated maps (none with --generated-envmaps 0), refused when a name is also one of
+    ``given`` (:func:`load_given_envmaps`): a sample names its map by file name."""
+    if cfg.generated_envmaps == 0:
+        return {}
+    generated = load_envmaps(generated_envmaps_folder(cfg))
+    both = sorted(set(generated) & set(given))
+    if both:
+        raise DatasetError(
+            f"{generated_envmaps_folder(cfg)}: {len(both)} generated map name(s) also in "
+            f"--envmaps or --train-envmaps (first: {both[0]}); rename those files"
+        )
+    return generated
 
 
 def envmap_file(cfg: RenderUVConfig, name: str) -> Path:
